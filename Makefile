@@ -1,0 +1,55 @@
+# Two commands do everything on a fresh machine: `make smoke` and `make test`.
+# Every target sets itself up first (a .venv with the project and its dependencies, and libLLVM).
+
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+MANIFEST ?= manifests/smoke.yaml
+WORKERS ?=
+OUT ?=
+RUNARGS := --manifest $(MANIFEST) $(if $(WORKERS),--workers $(WORKERS)) $(if $(OUT),--out $(OUT))
+
+.PHONY: setup llvm smoke run test test-fast lint bench-tracer validate clean
+
+setup: $(STAMP) llvm
+
+llvm:
+	@bash tools/ensure-llvm.sh
+
+$(STAMP): pyproject.toml
+	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 10))' || \
+	    { echo "error: Python 3.10 or newer is needed (PYTHON=$(PYTHON))" >&2; exit 1; }
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || \
+	    { echo "error: '$(PYTHON) -m venv' failed; on Debian/Ubuntu: apt-get install python3-venv" >&2; exit 1; }
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	@touch $@
+
+# The main job on the smoke manifest: every stage that exists, in order.
+smoke: setup
+	$(PY) -m pipeline run $(RUNARGS)
+
+# Same as smoke, on any manifest: make run MANIFEST=manifests/paper.yaml WORKERS=2
+run: setup
+	$(PY) -m pipeline run $(RUNARGS)
+
+validate: setup
+	$(PY) -m pipeline validate --manifest $(MANIFEST)
+
+test: setup
+	$(PY) -m ruff check pipeline tests
+	$(PY) -m pytest -q tests
+
+# Unit tests only: skips the statistical and end-to-end tests marked slow.
+test-fast: setup
+	$(PY) -m pytest -q -m "not slow" tests
+
+lint: setup
+	$(PY) -m ruff check pipeline tests
+
+bench-tracer: setup
+	$(PY) -m pipeline bench tracer --scene cornell-box --json
+
+clean:
+	rm -rf runs .pytest_cache .ruff_cache

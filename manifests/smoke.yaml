@@ -1,0 +1,46 @@
+# The smoke manifest: every stage of the pipeline at toy size, a few minutes on 2 cores.
+# CI runs it (make smoke / make test). Fields are documented in pipeline/manifest/schema.py.
+name: smoke
+seed: 20201
+
+render:
+  variant: llvm_ad_rgb
+  max_depth: 4
+  rays_per_batch: 262144
+
+runner:
+  workers: 2
+  tasks_per_worker: 4
+
+hierarchy:
+  tile_size: 8
+  initial_depth: 1
+  max_depth: 3
+  max_samples_per_block: 4
+  max_actions: 10
+
+scenegen:
+  base_scenes: 2
+  variants_per_scene: 2
+  image_width: 32
+  image_height: 32
+
+groundtruth:
+  gt_resolution: 64
+  samples_per_block: [1, 4]
+  block_depths: [1, 2]
+
+networks:
+  r:
+    image_layers: 2
+    image_kernels: 16
+    image_kernel_size: 3
+    block_features: 4
+    direction_layers: 1
+    direction_kernels: 8
+    direction_kernel_size: 3
+  q:
+    conv_layers: 1
+    conv_kernels: 8
+    conv_kernel_size: 3
+    fc_widths: [16]

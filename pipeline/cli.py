@@ -1,0 +1,119 @@
+"""Command-line interface: ``python -m pipeline <command> ...``.
+
+    run       --manifest M   every implemented stage, in order
+    <stage>   --manifest M   one stage (as stages arrive: scenegen, groundtruth, ...)
+    validate  --manifest M   check a manifest and print it with defaults filled in
+    bench     tracer ...     benchmarks that print JSON (see pipeline.bench)
+
+Exit codes: 0 success, 1 some tasks failed, 2 bad input (manifest, option, file), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from pipeline.errors import EXIT_BAD_INPUT, EXIT_OK, EXIT_TASKS_FAILED, InputError
+from pipeline.manifest import Manifest, load_manifest
+from pipeline.stages import IMPLEMENTED, STAGE_ORDER, implemented_stages
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--manifest", "-m", required=True, help="manifest YAML file")
+    p.add_argument("--workers", "-j", type=int, default=None,
+                   help="worker processes (default: manifest runner.workers, else the number of "
+                        "cores; 0 runs in this process)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="run folder (default: runs/<manifest name>/)")
+    p.add_argument("--variant", choices=("llvm_ad_rgb", "cuda_ad_rgb"), default=None,
+                   help="Mitsuba variant (default: manifest render.variant)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m pipeline",
+        description="Learned path guiding pipeline (Huo et al. 2020): dataset generation, "
+                    "training and evaluation as staged, resumable batch jobs.",
+        epilog="stages, in order: " + " -> ".join(
+            s if s in IMPLEMENTED else f"{s} (not implemented yet)" for s in STAGE_ORDER),
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p = sub.add_parser("run", help="run every implemented stage in order")
+    _add_run_options(p)
+    for name in implemented_stages():
+        _add_run_options(sub.add_parser(name, help=f"run the {name} stage"))
+    p = sub.add_parser("validate", help="validate a manifest and print it with defaults")
+    p.add_argument("--manifest", "-m", required=True, help="manifest YAML file")
+    from pipeline.bench.cli import add_bench_parser
+
+    add_bench_parser(sub)
+    return parser
+
+
+def _effective_manifest(args: argparse.Namespace) -> tuple[Manifest, str]:
+    manifest = load_manifest(args.manifest)
+    source = f"{args.manifest}: render.variant"
+    if args.variant is not None:
+        render = manifest.render.model_copy(update={"variant": args.variant})
+        manifest = manifest.model_copy(update={"render": render})
+        source = "--variant"
+    return manifest, source
+
+
+def _run_stages(args: argparse.Namespace, names: list[str]) -> int:
+    from pipeline.render.variant import init_mitsuba, threads_per_worker
+    from pipeline.runner import make_executor, run_stage
+    from pipeline.runner.stage import load_stage
+
+    manifest, source = _effective_manifest(args)
+    out_root = args.out or Path("runs") / manifest.name
+    workers = args.workers if args.workers is not None else manifest.runner.workers
+    if workers is not None and workers < 0:
+        raise InputError(f"--workers = {workers}: expected 0 or more")
+    n = workers if workers else (os.cpu_count() or 1)
+    init_mitsuba(manifest.render.variant, source=source)  # fail fast, before any work
+    executor = make_executor(workers, manifest.runner.tasks_per_worker)
+    threads = threads_per_worker(n)
+    code = EXIT_OK
+    for name in names:
+        report = run_stage(load_stage(IMPLEMENTED[name]), manifest, out_root, executor,
+                           progress=not args.no_progress, threads=threads)
+        print(f"{name}: {report.ran} ran, {report.skipped} already done, "
+              f"{len(report.failed)} failed ({report.seconds:.1f} s)")
+        for tid, err in report.failed.items():
+            print(f"  failed {tid}: {err}", file=sys.stderr)
+        if report.failed:
+            code = EXIT_BAD_INPUT if report.input_errors else EXIT_TASKS_FAILED
+    missing = [s for s in STAGE_ORDER if s not in IMPLEMENTED]
+    print(f"stages run: {', '.join(names) if names else 'none'}")
+    if missing and args.command == "run":
+        print(f"stages not implemented yet (not run): {', '.join(missing)}")
+    print(f"results: {out_root.resolve() if out_root.exists() else '(nothing written)'}")
+    return code
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "validate":
+            print(json.dumps(load_manifest(args.manifest).model_dump(mode="json"), indent=1))
+            return EXIT_OK
+        if args.command == "run":
+            return _run_stages(args, implemented_stages())
+        if args.command in IMPLEMENTED:
+            return _run_stages(args, [args.command])
+        if args.command == "bench":
+            return args.bench_func(args)
+        parser.error(f"unknown command {args.command}")
+    except InputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("interrupted: finished tasks are kept; rerun to resume", file=sys.stderr)
+        return 130
+    return EXIT_OK

@@ -1,0 +1,77 @@
+"""The incident radiance tracer: L_i(x, w) for arrays of points, normals and directions.
+
+Each ray leaves ``x`` (offset along its normal exactly as ``SurfaceInteraction.spawn_ray`` does)
+in direction ``w`` and is handed to Mitsuba's C++ ``path`` integrator (``Integrator.sample`` on
+custom rays): full path tracing with next-event estimation and MIS, Russian roulette as in
+``mi.render``. The returned value is the radiance arriving at ``x`` from ``w``, emission at the
+first hit included. Tracing incident radiance this way costs no more than rendering (DESIGN.md
+section 10).
+
+``max_depth`` follows Mitsuba's convention for the traced ray: 1 counts only emitters hit by it,
+2 adds direct light at its hit, and so on. A first-bounce field of a camera path of depth D uses
+D - 1.
+
+Rays go in batches of at most ``rays_per_batch``; batch b of a call with seed s uses the sampler
+seed ``uint32_seed(s, "tracer-batch", b)``: the same inputs and seed give the same values (on the
+same thread count), whatever else was traced before.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from pipeline.seeds import uint32_seed
+
+
+class IncidentRadianceTracer:
+    """Traces L_i (RGB) in a scene; call after ``init_mitsuba``."""
+
+    def __init__(self, scene: Any, max_depth: int, rays_per_batch: int = 1 << 20,
+                 rr_depth: int = 5) -> None:
+        import drjit as dr
+        import mitsuba as mi
+
+        if max_depth < 1:
+            raise ValueError(f"max_depth must be >= 1, got {max_depth}")
+        self._dr, self._mi = dr, mi
+        self.scene = scene
+        self.max_depth = int(max_depth)
+        self.rays_per_batch = int(rays_per_batch)
+        self.integrator = mi.load_dict(
+            {"type": "path", "max_depth": self.max_depth, "rr_depth": int(rr_depth)})
+        self.sampler = mi.load_dict({"type": "independent"})
+
+    def trace(self, points: np.ndarray, normals: np.ndarray, directions: np.ndarray,
+              seed: int = 0) -> np.ndarray:
+        """(N, 3) points, normals, unit directions -> (N, 3) float32 incident radiance."""
+        points = np.asarray(points, dtype=np.float32)
+        normals = np.asarray(normals, dtype=np.float32)
+        directions = np.asarray(directions, dtype=np.float32)
+        n = points.shape[0]
+        if points.shape != (n, 3) or normals.shape != (n, 3) or directions.shape != (n, 3):
+            raise ValueError("points, normals and directions must all be (N, 3)")
+        out = np.empty((n, 3), dtype=np.float32)
+        for b, start in enumerate(range(0, n, self.rays_per_batch)):
+            stop = min(start + self.rays_per_batch, n)
+            out[start:stop] = self._trace_batch(points[start:stop], normals[start:stop],
+                                                directions[start:stop],
+                                                uint32_seed(seed, "tracer-batch", b))
+        return out
+
+    def _vec(self, a: np.ndarray) -> Any:
+        mi = self._mi
+        return mi.Vector3f(*(mi.Float(np.ascontiguousarray(a[:, k])) for k in range(3)))
+
+    def _trace_batch(self, p: np.ndarray, n: np.ndarray, w: np.ndarray, seed: int) -> np.ndarray:
+        dr, mi = self._dr, self._mi
+        pv, nv, wv = mi.Point3f(self._vec(p)), self._vec(n), self._vec(w)
+        # SurfaceInteraction.offset_p: push the origin off the surface, on the side of w.
+        mag = (1.0 + dr.max(dr.abs(pv))) * mi.math.RayEpsilon
+        mag = dr.mulsign(mag, dr.dot(nv, wv))
+        ray = mi.RayDifferential3f(mi.Ray3f(dr.fma(mag, nv, pv), wv))
+        self.sampler.seed(seed, p.shape[0])
+        radiance, _, _ = self.integrator.sample(self.scene, self.sampler, ray, None, True)
+        dr.eval(radiance)  # one kernel for all three channels, not one per channel read
+        return np.stack([np.asarray(radiance[k]) for k in range(3)], axis=-1)

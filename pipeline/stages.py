@@ -1,0 +1,16 @@
+"""The stage graph, in order. A stage is listed here once it exists; the rest are not faked.
+
+    scenegen -> groundtruth -> train_r -> train_q -> eval        (DESIGN.md section 1)
+"""
+
+from __future__ import annotations
+
+STAGE_ORDER: tuple[str, ...] = ("scenegen", "groundtruth", "train_r", "train_q", "eval")
+
+IMPLEMENTED: dict[str, str] = {
+    # "scenegen": "pipeline.scenegen.stage:ScenegenStage",  (arrives with its issue)
+}
+
+
+def implemented_stages() -> list[str]:
+    return [s for s in STAGE_ORDER if s in IMPLEMENTED]

@@ -1,0 +1,85 @@
+"""Manifest validation: the shipped manifests, one-line errors, seeds."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pipeline.errors import InputError
+from pipeline.manifest import load_manifest
+from pipeline.seeds import task_rng, task_seed_sequence, uint32_seed
+
+
+def test_shipped_manifests_validate(repo_root):
+    smoke = load_manifest(repo_root / "manifests" / "smoke.yaml")
+    paper = load_manifest(repo_root / "manifests" / "paper.yaml")
+    assert smoke.name == "smoke" and paper.name == "paper"
+    assert paper.hierarchy.tile_size == 25 and paper.hierarchy.max_depth == 5
+    assert paper.hierarchy.max_samples_per_block == 16 and paper.hierarchy.max_actions == 100
+    assert paper.groundtruth.gt_resolution == 256
+    assert paper.groundtruth.samples_per_block == [1, 2, 4, 8, 16]
+    assert paper.groundtruth.block_depths == [1, 2, 3, 4, 5]
+    assert paper.scenegen.base_scenes * paper.scenegen.variants_per_scene == 300
+    r = paper.networks.r
+    assert (r.image_layers, r.image_kernels, r.image_kernel_size) == (6, 100, 5)
+    assert (r.direction_layers, r.direction_kernels, r.direction_kernel_size) == (3, 50, 3)
+    assert paper.networks.q.conv_kernels == 50 and paper.networks.q.conv_layers == 2
+
+
+CASES = [
+    ("name: x\nseed: 1\nhierarchy:\n  tile_size: -3\n", "hierarchy.tile_size = -3"),
+    ("name: x\nseed: 1\nrender:\n  varient: llvm\n", "render.varient: unknown key"),
+    ("name: x\nseed: 1\nbogus: 3\n", "bogus: unknown key"),
+    ("name: x\nseed: 1\nrender: [\n", ":4:1: YAML syntax error"),
+    ("name: x\nseed: 1\nseed: 2\n", "duplicate key 'seed'"),
+    ("name: x\n", "seed: missing required field"),
+    ("- 1\n- 2\n", "expected a mapping"),
+    ("name: x\nseed: 1\ngroundtruth:\n  gt_resolution: 100\n", "must be a power of 4"),
+    ("name: x\nseed: 1\nhierarchy:\n  max_depth: 2\n", "deeper than hierarchy.max_depth 2"),
+    ("name: x\nseed: 1\nrender:\n  variant: optix\n", "render.variant = 'optix'"),
+    ("name: x\nseed: abc\n", "seed = 'abc'"),
+    ("name: a/b\nseed: 1\n", "name = 'a/b'"),
+    ("name: x\nseed: 1\ngroundtruth:\n  samples_per_block: [1, 1]\n", "must be distinct"),
+]
+
+
+@pytest.mark.parametrize(("text", "expected"), CASES)
+def test_bad_manifest_errors_name_file_field_value(tmp_path, text, expected):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(InputError) as e:
+        load_manifest(path)
+    msg = str(e.value)
+    assert msg.startswith(str(path)) and expected in msg and "\n" not in msg
+
+
+def test_missing_file():
+    with pytest.raises(InputError, match="not found"):
+        load_manifest("/nonexistent/m.yaml")
+
+
+def test_cli_bad_manifest_is_one_line_exit_2(tmp_path, repo_root):
+    path = tmp_path / "bad.yaml"
+    path.write_text("name: x\nseed: 1\nrunner:\n  workers: 0\n")
+    r = subprocess.run([sys.executable, "-m", "pipeline", "run", "--manifest", str(path)],
+                       capture_output=True, text=True, cwd=repo_root)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "runner.workers = 0" in lines[0] and "Traceback" not in r.stderr
+
+
+def test_seeds_derive_from_manifest_seed_and_identity():
+    a = task_rng(7, "groundtruth", "scene.1", "crop-0").random(4)
+    b = task_rng(7, "groundtruth", "scene.1", "crop-0").random(4)
+    c = task_rng(7, "groundtruth", "scene.1", "crop-1").random(4)
+    d = task_rng(8, "groundtruth", "scene.1", "crop-0").random(4)
+    assert np.array_equal(a, b) and not np.allclose(a, c) and not np.allclose(a, d)
+    assert uint32_seed(7, "x") == uint32_seed(7, "x") != uint32_seed(7, "y")
+    # Identity is hashed, not concatenated: ("ab", "c") and ("a", "bc") differ.
+    assert task_seed_sequence(1, "ab", "c").spawn_key != task_seed_sequence(1, "a", "bc").spawn_key
+    # Stable across runs and machines (a fixed expected value).
+    assert uint32_seed(0, "stable") == 1184652268
+    assert task_rng(0, "stable").integers(1 << 30) == 920039396

@@ -1,0 +1,74 @@
+"""The command line: help everywhere, run on the smoke manifest, bench JSON, variant errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+
+def _cli(repo_root, *args, env=None):
+    return subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True,
+                          text=True, cwd=repo_root, env=env, timeout=600)
+
+
+@pytest.mark.parametrize("args", [[], ["run"], ["validate"], ["bench"], ["bench", "tracer"]])
+def test_help_everywhere(repo_root, args):
+    r = _cli(repo_root, *args, "--help")
+    assert r.returncode == 0 and "usage:" in r.stdout
+
+
+def test_run_smoke_says_which_stages_ran(repo_root, tmp_path):
+    r = _cli(repo_root, "run", "--manifest", "manifests/smoke.yaml", "--out", str(tmp_path / "o"))
+    assert r.returncode == 0, r.stderr
+    assert "stages run:" in r.stdout
+    from pipeline.stages import IMPLEMENTED, STAGE_ORDER
+
+    missing = [s for s in STAGE_ORDER if s not in IMPLEMENTED]
+    if missing:
+        assert "not implemented yet (not run): " + ", ".join(missing) in r.stdout
+
+
+def test_cuda_variant_without_gpu_is_a_clear_error(repo_root, mi):
+    import drjit as dr
+
+    if dr.has_backend(dr.JitBackend.CUDA):
+        pytest.skip("this machine has a CUDA GPU")
+    r = _cli(repo_root, "run", "--manifest", "manifests/smoke.yaml", "--variant", "cuda_ad_rgb")
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "error: --variant = 'cuda_ad_rgb': no CUDA GPU or driver is available on this machine; "
+        "use llvm_ad_rgb"]
+
+
+def test_libllvm_is_located_at_import(repo_root):
+    env = {k: v for k, v in os.environ.items() if k != "DRJIT_LIBLLVM_PATH"}
+    code = "import pipeline, os; print(os.environ.get('DRJIT_LIBLLVM_PATH', ''))"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       cwd=repo_root, env=env)
+    path = r.stdout.strip()
+    assert path and os.path.exists(path)
+    from pipeline.render.llvm import _version
+
+    assert (_version(path) or 16) >= 16
+
+
+def test_bench_tracer_prints_json(repo_root):
+    r = _cli(repo_root, "bench", "tracer", "--scene", "cornell-box", "--json", "--spp", "1",
+             "--repeats", "1", "--max-depth", "3")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    for key in ("ours_paths_per_s", "mitsuba_paths_per_s", "ratio"):
+        assert out[key] > 0
+    assert out["ratio"] == pytest.approx(out["ours_paths_per_s"] / out["mitsuba_paths_per_s"])
+
+
+def test_bench_bad_scene_is_exit_2(repo_root, tmp_path):
+    bad = tmp_path / "broken.xml"
+    bad.write_text("<scene version='3.0.0'><shape type='nosuchplugin'/></scene>")
+    r = _cli(repo_root, "bench", "tracer", "--scene", str(bad))
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and str(bad) in r.stderr
