@@ -45,33 +45,38 @@ class IncidentRadianceTracer:
 
     def trace(self, points: np.ndarray, normals: np.ndarray, directions: np.ndarray,
               seed: int = 0) -> np.ndarray:
-        """(N, 3) points, normals, unit directions -> (N, 3) float32 incident radiance."""
+        """(N, 3) points, normals, unit directions -> (N, 3) float32 incident radiance.
+
+        The result is a transposed view of a channel-major array (not C-contiguous).
+        """
         points = np.asarray(points, dtype=np.float32)
         normals = np.asarray(normals, dtype=np.float32)
         directions = np.asarray(directions, dtype=np.float32)
         n = points.shape[0]
         if points.shape != (n, 3) or normals.shape != (n, 3) or directions.shape != (n, 3):
             raise ValueError("points, normals and directions must all be (N, 3)")
-        out = np.empty((n, 3), dtype=np.float32)
+        # Channel-major copies once per call: each batch then reads contiguous slices.
+        pt, nt, wt = (np.ascontiguousarray(a.T) for a in (points, normals, directions))
+        out = np.empty((3, n), dtype=np.float32)
         for b, start in enumerate(range(0, n, self.rays_per_batch)):
-            stop = min(start + self.rays_per_batch, n)
-            out[start:stop] = self._trace_batch(points[start:stop], normals[start:stop],
-                                                directions[start:stop],
-                                                uint32_seed(seed, "tracer-batch", b))
-        return out
+            sl = slice(start, min(start + self.rays_per_batch, n))
+            radiance = self._trace_batch(pt[:, sl], nt[:, sl], wt[:, sl],
+                                         uint32_seed(seed, "tracer-batch", b))
+            for k in range(3):
+                out[k, sl] = np.asarray(radiance[k])
+        return out.T
 
-    def _vec(self, a: np.ndarray) -> Any:
-        mi = self._mi
-        return mi.Vector3f(*(mi.Float(np.ascontiguousarray(a[:, k])) for k in range(3)))
-
-    def _trace_batch(self, p: np.ndarray, n: np.ndarray, w: np.ndarray, seed: int) -> np.ndarray:
+    def _trace_batch(self, p: np.ndarray, n: np.ndarray, w: np.ndarray, seed: int) -> Any:
+        """Channel-major (3, M) inputs -> evaluated Color3f of M incident radiance values."""
         dr, mi = self._dr, self._mi
-        pv, nv, wv = mi.Point3f(self._vec(p)), self._vec(n), self._vec(w)
+        pv = mi.Point3f(*(mi.Float(p[k]) for k in range(3)))
+        nv = mi.Vector3f(*(mi.Float(n[k]) for k in range(3)))
+        wv = mi.Vector3f(*(mi.Float(w[k]) for k in range(3)))
         # SurfaceInteraction.offset_p: push the origin off the surface, on the side of w.
         mag = (1.0 + dr.max(dr.abs(pv))) * mi.math.RayEpsilon
         mag = dr.mulsign(mag, dr.dot(nv, wv))
         ray = mi.RayDifferential3f(mi.Ray3f(dr.fma(mag, nv, pv), wv))
-        self.sampler.seed(seed, p.shape[0])
+        self.sampler.seed(seed, p.shape[1])
         radiance, _, _ = self.integrator.sample(self.scene, self.sampler, ray, None, True)
         dr.eval(radiance)  # one kernel for all three channels, not one per channel read
-        return np.stack([np.asarray(radiance[k]) for k in range(3)], axis=-1)
+        return radiance

@@ -52,28 +52,38 @@ def test_sigkill_at_any_moment_then_rerun_gives_identical_outputs(tmp_path, repo
     out = tmp_path / "killed"
     rng = random.Random(1234)
     kills = 0
-    mid_task = 0  # kills that left a half-written task folder behind
-    for attempt in range(40):
+    mid_task = 0  # kills that landed while a task folder was half-written
+    for attempt in range(60):
+        if kills >= 6 and mid_task >= 3:
+            break
         # Alternate: kill the whole process group (Ctrl-C-like, OOM of the session) or only the
         # parent (its workers are orphaned and may still commit the task they were running).
-        group = attempt % 2 == 0
+        # Even attempts kill while a task folder is being written, odd ones at a random moment.
+        group = attempt % 4 < 2
+        targeted = attempt % 2 == 0
         p = _run(out, repo_root, start_new_session=True)
-        try:
-            rc = p.wait(timeout=rng.uniform(0.15, 0.9) * duration)
-        except subprocess.TimeoutExpired:
+        deadline = time.perf_counter() + rng.uniform(0.1, 0.9) * duration
+        writing = False
+        while p.poll() is None:
+            writing = bool(list(out.glob("*/.tmp-*")))
+            now = time.perf_counter()
+            if (targeted and writing) or (not targeted and now >= deadline) or now > deadline + 60:
+                break
+            time.sleep(0.005)
+        if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL) if group else p.kill()
             p.wait()
             kills += 1
+            mid_task += writing
             if not group:
                 time.sleep(0.3)  # let orphans notice
-            mid_task += bool(list(out.glob("*/.tmp-*")))
             continue
-        assert rc == 0, p.stderr.read()
-        if kills >= 4:
-            break
+        assert p.returncode == 0, p.stderr.read()
         # Finished before enough kills landed: start over to get kills mid-run.
         shutil.rmtree(out)
-    assert kills >= 4 and mid_task >= 1
+    assert kills >= 6 and mid_task >= 3, (kills, mid_task)
+    p = _run(out, repo_root)  # the rerun after the last kill
+    assert p.wait(timeout=300) == 0, p.stderr.read()
     assert _tree(out) == reference
     assert not [q for q in out.rglob(".tmp-*")]
     # A rerun of a finished run does no work.
