@@ -10,7 +10,8 @@ WORKERS ?=
 OUT ?=
 RUNARGS := --manifest $(MANIFEST) $(if $(WORKERS),--workers $(WORKERS)) $(if $(OUT),--out $(OUT))
 
-.PHONY: setup llvm smoke run test test-fast lint bench-tracer validate clean
+.PHONY: setup llvm smoke run scenes import-scene base-scenes test test-fast lint bench-tracer \
+        validate clean
 
 setup: $(STAMP) llvm
 
@@ -33,6 +34,18 @@ smoke: setup
 # Same as smoke, on any manifest: make run MANIFEST=manifests/paper.yaml WORKERS=2
 run: setup
 	$(PY) -m pipeline run $(RUNARGS)
+
+# One stage on a manifest: make scenes MANIFEST=manifests/paper.yaml
+scenes: setup
+	$(PY) -m pipeline scenegen $(RUNARGS)
+
+# make import-scene FILE=path/to/scene.xml DIR=out/folder
+import-scene: setup
+	@test -n "$(FILE)" -a -n "$(DIR)" || { echo "usage: make import-scene FILE=... DIR=..." >&2; exit 2; }
+	$(PY) -m pipeline import-scene "$(FILE)" --out "$(DIR)"
+
+base-scenes: setup
+	$(PY) -m pipeline base-scenes
 
 validate: setup
 	$(PY) -m pipeline validate --manifest $(MANIFEST)

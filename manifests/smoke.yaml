@@ -20,10 +20,13 @@ hierarchy:
   max_actions: 10
 
 scenegen:
-  base_scenes: 2
-  variants_per_scene: 2
   image_width: 32
   image_height: 32
+  preview_spp: 8
+  max_tries: 4
+  scenes:                   # 2 base scenes x 2 variants
+    - {base: cornell-box, variants: 2}
+    - {base: slit-room, variants: 2}
 
 groundtruth:
   gt_resolution: 64

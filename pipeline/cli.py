@@ -18,7 +18,7 @@ from pathlib import Path
 
 from pipeline.errors import EXIT_BAD_INPUT, EXIT_OK, EXIT_TASKS_FAILED, InputError
 from pipeline.manifest import Manifest, load_manifest
-from pipeline.stages import IMPLEMENTED, STAGE_ORDER, implemented_stages
+from pipeline.stages import ALIASES, IMPLEMENTED, STAGE_ORDER, implemented_stages
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
@@ -45,7 +45,19 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run every implemented stage in order")
     _add_run_options(p)
     for name in implemented_stages():
-        _add_run_options(sub.add_parser(name, help=f"run the {name} stage"))
+        aliases = [a for a, s in ALIASES.items() if s == name]
+        _add_run_options(sub.add_parser(name, aliases=aliases, help=f"run the {name} stage"))
+    p = sub.add_parser("import-scene", help="import a Mitsuba 3 XML, legacy 0.6 XML or USD scene",
+                       description="Translate a scene into a self-contained folder: scene.xml "
+                       "(Mitsuba 3), scene.usda, its assets, import.json with every warning, "
+                       "and preview.png.")
+    p.add_argument("file", type=Path, help="scene file (.xml or .usd/.usda/.usdc)")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--preview-spp", type=int, default=32, help="preview samples per pixel "
+                   "(0: no preview; default 32)")
+    p.add_argument("--preview-width", type=int, default=320,
+                   help="preview width in pixels (height keeps the film's aspect)")
+    sub.add_parser("base-scenes", help="list the built-in base scenes with their descriptions")
     p = sub.add_parser("validate", help="validate a manifest and print it with defaults")
     p.add_argument("--manifest", "-m", required=True, help="manifest YAML file")
     from pipeline.bench.cli import add_bench_parser
@@ -105,8 +117,18 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_OK
         if args.command == "run":
             return _run_stages(args, implemented_stages())
-        if args.command in IMPLEMENTED:
-            return _run_stages(args, [args.command])
+        if args.command in IMPLEMENTED or args.command in ALIASES:
+            return _run_stages(args, [ALIASES.get(args.command, args.command)])
+        if args.command == "import-scene":
+            from pipeline.scenes.import_cli import run_import
+
+            return run_import(args)
+        if args.command == "base-scenes":
+            from pipeline.scenegen.base import BASE_SCENES
+
+            for b in BASE_SCENES.values():
+                print(f"{b.name:24s} {','.join(b.tags):28s} {b.description}")
+            return EXIT_OK
         if args.command == "bench":
             return args.bench_func(args)
         parser.error(f"unknown command {args.command}")

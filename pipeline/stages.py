@@ -8,8 +8,11 @@ from __future__ import annotations
 STAGE_ORDER: tuple[str, ...] = ("scenegen", "groundtruth", "train_r", "train_q", "eval")
 
 IMPLEMENTED: dict[str, str] = {
-    # "scenegen": "pipeline.scenegen.stage:ScenegenStage",  (arrives with its issue)
+    "scenegen": "pipeline.scenegen.stage:ScenegenStage",
 }
+
+# Other names a stage answers to on the command line.
+ALIASES: dict[str, str] = {"scenes": "scenegen"}
 
 
 def implemented_stages() -> list[str]:

@@ -97,4 +97,6 @@ def load_manifest(path: str | Path) -> Manifest:
         where = f":{mark.line + 1}:{mark.column + 1}" if mark is not None else ""
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
         raise InputError(f"{p}{where}: YAML syntax error: {problem}") from None
-    return parse_manifest(data, str(p))
+    manifest = parse_manifest(data, str(p))
+    manifest._source_dir = p.resolve().parent
+    return manifest

@@ -6,9 +6,10 @@ arrive; values follow the paper (section 6) and DESIGN.md sections 3-6.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator, model_validator
 
 
 class Section(BaseModel):
@@ -64,13 +65,157 @@ class HierarchyConfig(Section):
         return self
 
 
+Range = tuple[float, float]
+
+
+def _ordered_range(v: Range | None, name: str) -> None:
+    if v is not None and v[0] > v[1]:
+        raise ValueError(f"{name}: the range [{v[0]}, {v[1]}] is empty (low > high)")
+
+
+class CameraRandomizer(Section):
+    position_jitter: float = Field(
+        0.05, ge=0, le=1, description="Std. dev. of the camera position offset, as a fraction "
+        "of the distance to what the camera looks at.")
+    target_jitter: float = Field(
+        0.05, ge=0, le=1, description="Std. dev. of the look-at point offset, same unit.")
+    fov: Range | None = Field(
+        None, description="Horizontal field of view drawn uniformly in this range (degrees); "
+        "None keeps the scene's.")
+
+    @model_validator(mode="after")
+    def _check(self) -> CameraRandomizer:
+        _ordered_range(self.fov, "fov")
+        if self.fov is not None and not (1 <= self.fov[0] and self.fov[1] <= 170):
+            raise ValueError(f"fov: expected degrees within [1, 170], got {list(self.fov)}")
+        return self
+
+
+class LightRandomizer(Section):
+    intensity_log10: Range = Field(
+        (-1.0, 1.0), description="Each emitter's power is scaled by 10^U(low, high): orders of "
+        "magnitude.")
+    temperature_k: Range | None = Field(
+        (2700.0, 9000.0), description="Colour temperature drawn in this range (kelvin) tints "
+        "area, point, spot and constant lights (luminance kept); None: no tint.")
+    position_jitter: float = Field(
+        0.02, ge=0, le=1, description="Std. dev. of light translation, fraction of the scene's "
+        "bounding-box diagonal.")
+    size_scale: Range = Field(
+        (0.7, 1.5), description="Emitting rectangles, disks and spheres are scaled by U(range) "
+        "about their centre.")
+    env_rotation: bool = Field(
+        True, description="Rotate environment maps and sky models about the up axis.")
+    sun_rotation_deg: float = Field(
+        15.0, ge=0, le=180, description="Directional lights turn by up to this angle about the "
+        "up axis.")
+
+    @model_validator(mode="after")
+    def _check(self) -> LightRandomizer:
+        _ordered_range(self.intensity_log10, "intensity_log10")
+        _ordered_range(self.temperature_k, "temperature_k")
+        _ordered_range(self.size_scale, "size_scale")
+        if self.size_scale[0] <= 0:
+            raise ValueError(f"size_scale: expected > 0, got {list(self.size_scale)}")
+        if self.temperature_k is not None and not (1000 <= self.temperature_k[0]
+                                                   and self.temperature_k[1] <= 40000):
+            raise ValueError(f"temperature_k: expected within [1000, 40000] K, got "
+                             f"{list(self.temperature_k)}")
+        return self
+
+
+class MaterialRandomizer(Section):
+    albedo_jitter: float = Field(
+        0.25, ge=0, le=2, description="Log-normal std. dev. of each reflectance channel.")
+    albedo_range: Range = Field(
+        (0.02, 0.9), description="Reflectances are clamped to this range.")
+    roughness: Range = Field(
+        (0.02, 0.5), description="Rough BSDFs draw alpha log-uniformly in this range.")
+    swap_probability: float = Field(
+        0.2, ge=0, le=1, description="Chance that an opaque BSDF becomes another of diffuse / "
+        "rough plastic / rough conductor.")
+
+    @model_validator(mode="after")
+    def _check(self) -> MaterialRandomizer:
+        _ordered_range(self.albedo_range, "albedo_range")
+        _ordered_range(self.roughness, "roughness")
+        if not (0 <= self.albedo_range[0] and self.albedo_range[1] <= 1):
+            raise ValueError(f"albedo_range: expected within [0, 1], got {list(self.albedo_range)}")
+        if self.roughness[0] <= 0:
+            raise ValueError(f"roughness: expected > 0, got {list(self.roughness)}")
+        return self
+
+
+class TextureRandomizer(Section):
+    patterns: list[Literal["checker", "stripes", "bricks", "noise", "wood"]] = Field(
+        ["checker", "stripes", "bricks", "noise", "wood"], min_length=1,
+        description="Procedural patterns to draw from.")
+    size: int = Field(256, ge=8, le=4096, description="Texture side in pixels.")
+    add_probability: float = Field(
+        0.0, ge=0, le=1, description="Chance that an untextured diffuse material gets a texture "
+        "(0: only textures the scene already has are redrawn).")
+
+
+class Randomizers(Section):
+    """Which randomizers run, with their ranges; a missing (null) one does not run."""
+
+    camera: CameraRandomizer | None = Field(default_factory=CameraRandomizer,
+                                            description="View randomization.")
+    lights: LightRandomizer | None = Field(default_factory=LightRandomizer,
+                                           description="Light randomization.")
+    materials: MaterialRandomizer | None = Field(default_factory=MaterialRandomizer,
+                                                 description="Material randomization.")
+    textures: TextureRandomizer | None = Field(default_factory=TextureRandomizer,
+                                               description="Texture randomization.")
+
+
+class BaseSceneEntry(Section):
+    base: str = Field(..., min_length=1, description="A built-in base scene name (see "
+                      "'python -m pipeline scenes --list') or a scene file (Mitsuba 3 XML, "
+                      "legacy 0.6 XML, USD), relative to the manifest's folder.")
+    name: str | None = Field(None, pattern=r"^[A-Za-z0-9][A-Za-z0-9_-]*$",
+                             description="Name of the base scene in task ids (default: derived "
+                             "from `base`).")
+    variants: int = Field(..., ge=0, le=10000, description="Randomized variants to make.")
+    randomize: Randomizers | None = Field(None, description="Randomizers for this scene "
+                                          "(default: scenegen.randomize).")
+
+
 class ScenegenConfig(Section):
-    base_scenes: int = Field(2, ge=1, description="Number of base scenes (paper: 20).")
-    variants_per_scene: int = Field(
-        2, ge=1, description="Randomized variants per base scene (paper: ~15, ~300 in all)."
-    )
-    image_width: int = Field(64, ge=1, le=8192, description="Rendered image width in pixels.")
-    image_height: int = Field(64, ge=1, le=8192, description="Rendered image height in pixels.")
+    image_width: int = Field(64, ge=1, le=8192, description="Film width of every variant.")
+    image_height: int = Field(64, ge=1, le=8192, description="Film height of every variant.")
+    preview_spp: int = Field(16, ge=1, le=65536, description="Samples per pixel of previews "
+                             "and of the black-image check.")
+    max_tries: int = Field(8, ge=1, le=100, description="Draws per variant before it is "
+                           "reported as failed.")
+    black_threshold: float = Field(1e-6, ge=0, description="A preview whose mean radiance is "
+                                   "at most this is 'black' and redrawn.")
+    randomize: Randomizers = Field(default_factory=Randomizers,
+                                   description="Default randomizers of every base scene.")
+    scenes: list[BaseSceneEntry] = Field(default_factory=list,
+                                         description="Base scenes and their variant counts.")
+
+    @model_validator(mode="after")
+    def _unique_names(self) -> ScenegenConfig:
+        names = [scene_entry_name(e) for e in self.scenes]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"scenes: base scene names must be unique, repeated: {dup} "
+                             "(give entries a `name`)")
+        return self
+
+
+def scene_entry_name(e: BaseSceneEntry) -> str:
+    """The name of a base scene entry in task ids."""
+    if e.name:
+        return e.name
+    if "/" not in e.base and "." not in e.base:
+        return e.base
+    from pathlib import PurePosixPath
+
+    p = PurePosixPath(e.base)
+    stem = p.parent.name if p.stem == "scene" and p.parent.name else p.stem
+    return "".join(c if c.isalnum() or c in "-_" else "-" for c in stem) or "scene"
 
 
 class GroundtruthConfig(Section):
@@ -153,6 +298,15 @@ class Manifest(Section):
     networks: NetworksConfig = Field(
         default_factory=NetworksConfig, description="Network sizes and optimizer settings."
     )
+    _source_dir: Path | None = PrivateAttr(default=None)
+    """The manifest file's folder (set by load_manifest): relative paths resolve against it."""
+
+    def resolve_path(self, p: str) -> Path:
+        """A path from the manifest, relative to the manifest's folder (or the working dir)."""
+        path = Path(p)
+        if path.is_absolute() or self._source_dir is None:
+            return path
+        return self._source_dir / path
 
     @model_validator(mode="after")
     def _depths_within_hierarchy(self) -> Manifest:

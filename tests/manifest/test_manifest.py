@@ -22,7 +22,12 @@ def test_shipped_manifests_validate(repo_root):
     assert paper.groundtruth.gt_resolution == 256
     assert paper.groundtruth.samples_per_block == [1, 2, 4, 8, 16]
     assert paper.groundtruth.block_depths == [1, 2, 3, 4, 5]
-    assert paper.scenegen.base_scenes * paper.scenegen.variants_per_scene == 300
+    assert len(paper.scenegen.scenes) >= 20
+    assert 280 <= sum(e.variants for e in paper.scenegen.scenes) <= 320
+    from pipeline.scenegen.base import BASE_SCENES
+
+    assert {e.base for e in paper.scenegen.scenes} <= set(BASE_SCENES)
+    assert len(smoke.scenegen.scenes) == 2 and all(e.variants == 2 for e in smoke.scenegen.scenes)
     r = paper.networks.r
     assert (r.image_layers, r.image_kernels, r.image_kernel_size) == (6, 100, 5)
     assert (r.direction_layers, r.direction_kernels, r.direction_kernel_size) == (3, 50, 3)
@@ -43,6 +48,14 @@ CASES = [
     ("name: x\nseed: abc\n", "seed = 'abc'"),
     ("name: a/b\nseed: 1\n", "name = 'a/b'"),
     ("name: x\nseed: 1\ngroundtruth:\n  samples_per_block: [1, 1]\n", "must be distinct"),
+    ("name: x\nseed: 1\nscenegen:\n  scenes:\n    - {base: a, variants: -1}\n",
+     "scenegen.scenes.0.variants = -1"),
+    ("name: x\nseed: 1\nscenegen:\n  scenes:\n    - {base: a, variants: 1}\n"
+     "    - {base: a, variants: 2}\n", "base scene names must be unique"),
+    ("name: x\nseed: 1\nscenegen:\n  randomize:\n    lights: {intensity_log10: [2, 1]}\n",
+     "intensity_log10: the range [2.0, 1.0] is empty"),
+    ("name: x\nseed: 1\nscenegen:\n  randomize:\n    textures: {patterns: [plaid]}\n",
+     "scenegen.randomize.textures.patterns.0 = 'plaid'"),
 ]
 
 

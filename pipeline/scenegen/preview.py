@@ -1,0 +1,109 @@
+"""Previews and the degenerate-variant checks of scenegen.
+
+A variant is rejected (and redrawn) when it has no emitter, when its camera sits inside geometry
+(most camera rays hit back faces), or when the path tracer sees a black or non-finite image at
+``preview_spp``. ``measure_frame`` gives the randomizers their step sizes.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.scenegen.randomize import SceneFrame
+from pipeline.scenes.model import SceneDesc, Transform, camera_frame
+
+INSIDE_FRACTION = 0.5
+_GRID = 24
+
+
+def _camera_rays(mi: Any, scene: Any, n: int = _GRID):
+    import drjit as dr
+
+    sensor = scene.sensors()[0]
+    idx = dr.arange(mi.UInt32, n * n)
+    uv = mi.Point2f((mi.Float(idx % n) + 0.5) / n, (mi.Float(idx // n) + 0.5) / n)
+    ray, _ = sensor.sample_ray(0.0, 0.5, uv, mi.Point2f(0.5, 0.5))
+    return ray, scene.ray_intersect(ray)
+
+
+def measure_frame(mi: Any, scene: Any, desc: SceneDesc) -> SceneFrame:
+    """Scene diagonal, distance to what the camera looks at, and the up vector."""
+    bbox = scene.bbox()
+    diag = float(np.linalg.norm(np.asarray(bbox.max) - np.asarray(bbox.min)))
+    if not np.isfinite(diag) or diag <= 0:
+        diag = 1.0
+    _, si = _camera_rays(mi, scene, 3)
+    t = np.asarray(si.t)
+    hit = np.isfinite(t) & np.asarray(si.is_valid())
+    focus = float(t[4]) if hit[4] else (float(np.median(t[hit])) if hit.any() else diag / 2)
+    sensor = desc.sensor()
+    up = (0.0, 1.0, 0.0)
+    if sensor is not None and isinstance(sensor.props.get("to_world"), Transform):
+        up = tuple(float(x) for x in camera_frame(sensor.props["to_world"].matrix)[2])
+    return SceneFrame(diag, max(focus, 1e-3 * diag), up)  # type: ignore[arg-type]
+
+
+def back_face_fraction(mi: Any, scene: Any) -> float:
+    """Fraction of a grid of camera rays whose first hit is a back face."""
+    import drjit as dr
+
+    ray, si = _camera_rays(mi, scene)
+    back = si.is_valid() & (dr.dot(si.n, ray.d) > 0)
+    valid = np.asarray(si.is_valid())
+    if not valid.any():
+        return 0.0
+    return float(np.asarray(back).sum() / valid.sum())
+
+
+def render_preview(mi: Any, scene: Any, spp: int, max_depth: int, seed: int) -> np.ndarray:
+    """A path-traced preview (H, W, 3) float32."""
+    integrator = mi.load_dict({"type": "path", "max_depth": int(max_depth)})
+    return np.asarray(mi.render(scene, integrator=integrator, spp=int(spp), seed=int(seed)),
+                      dtype=np.float32)[..., :3]
+
+
+def degenerate_reason(mi: Any, desc: SceneDesc, scene: Any, image: np.ndarray | None,
+                      black_threshold: float) -> str | None:
+    """Why a variant is unusable, or None."""
+    if not desc.emitters() or not scene.emitters():
+        return "no emitter"
+    inside = back_face_fraction(mi, scene)
+    if inside > INSIDE_FRACTION:
+        return f"camera inside geometry ({inside:.0%} of camera rays hit back faces)"
+    if image is not None:
+        if not np.all(np.isfinite(image)):
+            return "non-finite pixels in the preview"
+        mean = float(image.mean())
+        if mean <= black_threshold:
+            return f"black to the path tracer (mean {mean:.3g} <= {black_threshold:g})"
+    return None
+
+
+def tonemap(image: np.ndarray) -> np.ndarray:
+    """8-bit sRGB with automatic exposure (mean luminance to 0.18), for looking at."""
+    from pipeline.scenegen.textures import linear_to_srgb
+
+    lum = image @ np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
+    mean = float(np.mean(lum[np.isfinite(lum)])) if np.isfinite(lum).any() else 0.0
+    k = 0.18 / mean if mean > 0 else 1.0
+    x = np.nan_to_num(image * k, nan=0.0, posinf=1.0)
+    return np.round(linear_to_srgb(x / (1.0 + x) * 1.6) * 255).astype(np.uint8)
+
+
+def write_png(path: str | Path, rgb8: np.ndarray) -> None:
+    import OpenImageIO as oiio
+
+    from pipeline.storage.atomic import tmp_sibling
+
+    path = Path(path)
+    tmp = tmp_sibling(path).with_suffix(".png")
+    out = oiio.ImageOutput.create(str(tmp))
+    spec = oiio.ImageSpec(rgb8.shape[1], rgb8.shape[0], rgb8.shape[2], oiio.UINT8)
+    if out is None or not out.open(str(tmp), spec):
+        raise OSError(f"{path}: cannot write PNG: {oiio.geterror()}")
+    out.write_image(np.ascontiguousarray(rgb8))
+    out.close()
+    tmp.replace(path)
