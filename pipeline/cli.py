@@ -57,6 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(0: no preview; default 32)")
     p.add_argument("--preview-width", type=int, default=320,
                    help="preview width in pixels (height keeps the film's aspect)")
+    p.add_argument("--allow-missing-textures", action="store_true",
+                   help="legacy scenes: a missing texture file becomes a uniform grey (with a "
+                   "warning) instead of an error")
     sub.add_parser("base-scenes", help="list the built-in base scenes with their descriptions")
     p = sub.add_parser("validate", help="validate a manifest and print it with defaults")
     p.add_argument("--manifest", "-m", required=True, help="manifest YAML file")

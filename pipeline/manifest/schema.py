@@ -179,6 +179,9 @@ class BaseSceneEntry(Section):
     variants: int = Field(..., ge=0, le=10000, description="Randomized variants to make.")
     randomize: Randomizers | None = Field(None, description="Randomizers for this scene "
                                           "(default: scenegen.randomize).")
+    allow_missing_textures: bool = Field(False, description="Legacy 0.6 scenes: a missing "
+                                         "texture file becomes a uniform grey (warned) instead "
+                                         "of failing the scene.")
 
 
 class ScenegenConfig(Section):

@@ -8,6 +8,7 @@ from pipeline.errors import InputError
 from pipeline.render.llvm import INSTALL_HINT, configure_libllvm
 
 SUPPORTED = ("llvm_ad_rgb", "cuda_ad_rgb")
+MIN_THREADS = 2
 
 
 def init_mitsuba(variant: str = "llvm_ad_rgb", threads: int | None = None, source: str = "variant"):
@@ -33,7 +34,9 @@ def init_mitsuba(variant: str = "llvm_ad_rgb", threads: int | None = None, sourc
         raise InputError(f"{source} = {variant!r}: Mitsuba cannot use this variant here: {e}"
                          ) from None
     if threads is not None and variant.startswith("llvm"):
-        dr.set_thread_count(max(1, int(threads)))
+        # Measured with mitsuba 3.9.1 / drjit 1.5.0: with a thread count of 1, reading any EXR
+        # (mi.Bitmap, an envmap) deadlocks in OpenEXR's thread pool. Two is the floor.
+        dr.set_thread_count(max(MIN_THREADS, int(threads)))
     return mi
 
 

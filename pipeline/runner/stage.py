@@ -16,6 +16,7 @@ from __future__ import annotations
 import abc
 import fcntl
 import importlib
+import importlib.util
 import inspect
 import json
 import os
@@ -87,14 +88,23 @@ class Stage(abc.ABC):
     name: ClassVar[str]
     depends_on: ClassVar[tuple[str, ...]] = ()
     code_version: ClassVar[str | None] = None
-    """Bump to invalidate outputs; None: a hash of the .py files beside the stage's module."""
+    """Bump to invalidate outputs; None: a hash of the stage's source (see ``version``)."""
+    code_packages: ClassVar[tuple[str, ...]] = ()
+    """Shared packages whose source also decides the outputs (e.g. ``"pipeline.scenes"``)."""
 
     @classmethod
     def version(cls) -> str:
+        """``code_version``, or a hash of every .py file under the stage's folder and under
+        ``code_packages``: editing any code the outputs come from makes new task folders."""
         if cls.code_version is not None:
             return cls.code_version
-        here = Path(inspect.getfile(cls)).parent
-        return source_hash(list(here.glob("*.py")))
+        folders = [Path(inspect.getfile(cls)).parent]
+        for name in cls.code_packages:
+            spec = importlib.util.find_spec(name)
+            if spec is None or spec.origin is None:
+                raise ValueError(f"stage {cls.name}: no package {name!r}")
+            folders.append(Path(spec.origin).parent)
+        return source_hash([f for d in folders for f in d.rglob("*.py")])
 
     def section(self, manifest: Manifest) -> dict[str, Any]:
         """The manifest values this stage's outputs depend on (part of every task hash)."""

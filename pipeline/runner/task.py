@@ -56,7 +56,7 @@ def source_hash(paths: list[Path]) -> str:
     """Hash of source files (the default code version of a stage)."""
     h = hashlib.sha256()
     for p in sorted(paths):
-        h.update(p.name.encode())
+        h.update(f"{p.parent.name}/{p.name}".encode())
         h.update(b"\0")
         h.update(p.read_bytes())
         h.update(b"\0")

@@ -42,6 +42,7 @@ def _file_sha(path: Path) -> str:
 
 class ScenegenStage(Stage):
     name = "scenegen"
+    code_packages = ("pipeline.scenes", "pipeline.render", "pipeline.storage")
 
     def section(self, manifest: Manifest) -> dict[str, Any]:
         # Per-scene settings travel in the task inputs, so adding a scene or more variants to
@@ -57,7 +58,8 @@ class ScenegenStage(Stage):
             name = scene_entry_name(entry)
             sha = "builtin" if _is_builtin(entry.base) else _file_sha(
                 manifest.resolve_path(entry.base))
-            base = {"base": entry.base, "base_sha": sha, "name": name}
+            base = {"base": entry.base, "base_sha": sha, "name": name,
+                    "allow_missing_textures": entry.allow_missing_textures}
             cfg = (entry.randomize or manifest.scenegen.randomize).model_dump(mode="json")
             out.append(Task(f"{name}.base", {**base, "variant": None}))
             out += [Task(f"{name}.v{v:03d}", {**base, "variant": v, "randomize": cfg})
@@ -76,7 +78,8 @@ class ScenegenStage(Stage):
         from pipeline.scenes.importer import gather_assets, load_scene_desc
 
         path = ctx.manifest.resolve_path(spec)
-        scene, fmt, warnings = load_scene_desc(path, ctx.out_dir)
+        scene, fmt, warnings = load_scene_desc(path, ctx.out_dir,
+                                               ctx.task.inputs["allow_missing_textures"])
         check_scene(scene, str(path))
         scene = gather_assets(scene, ctx.out_dir)
         scene.set_film_size(sg.image_width, sg.image_height)

@@ -13,7 +13,7 @@ def run_import(args: argparse.Namespace) -> int:
     from pipeline.scenes.importer import import_scene
 
     mi = init_mitsuba("llvm_ad_rgb")
-    result = import_scene(args.file, args.out)
+    result = import_scene(args.file, args.out, args.allow_missing_textures)
     print(f"{args.file}: {result.format} -> {result.xml} and {result.usd}")
     for w in result.warnings:
         print(f"  warning: {w}")

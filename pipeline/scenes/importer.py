@@ -90,9 +90,11 @@ def gather_assets(scene: SceneDesc, out_dir: Path) -> SceneDesc:
     return SceneDesc(scene.root, out_dir.resolve())
 
 
-def load_scene_desc(path: str | Path, work_dir: str | Path) -> tuple[SceneDesc, str, list[str]]:
+def load_scene_desc(path: str | Path, work_dir: str | Path,
+                    allow_missing_textures: bool = False) -> tuple[SceneDesc, str, list[str]]:
     """Read any supported scene file into a tree (legacy XML is translated; USD meshes land in
-    ``work_dir``). Returns (scene, format, warnings)."""
+    ``work_dir``). Returns (scene, format, warnings). A legacy scene's missing texture is an
+    error unless ``allow_missing_textures`` (then: uniform grey, with a warning)."""
     path = Path(path)
     fmt = scene_format(path)
     if fmt == "usd":
@@ -102,7 +104,7 @@ def load_scene_desc(path: str | Path, work_dir: str | Path) -> tuple[SceneDesc, 
     else:
         from pipeline.scenes.legacy import translate_legacy
 
-        tr = translate_legacy(path)
+        tr = translate_legacy(path, "grey" if allow_missing_textures else "error")
         staged = Path(work_dir) / f".legacy-{path.stem}.xml"
         staged.parent.mkdir(parents=True, exist_ok=True)
         staged.write_text(tr.xml, encoding="utf-8")
@@ -115,11 +117,12 @@ def load_scene_desc(path: str | Path, work_dir: str | Path) -> tuple[SceneDesc, 
     return scene, fmt, warnings
 
 
-def import_scene(path: str | Path, out_dir: str | Path) -> ImportedScene:
+def import_scene(path: str | Path, out_dir: str | Path,
+                 allow_missing_textures: bool = False) -> ImportedScene:
     """Import ``path`` into ``out_dir`` (see the module docstring)."""
     path, out_dir = Path(path), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    scene, fmt, warnings = load_scene_desc(path, out_dir)
+    scene, fmt, warnings = load_scene_desc(path, out_dir, allow_missing_textures)
     check_scene(scene, str(path))
     scene = gather_assets(scene, out_dir)
     xml, usd = out_dir / "scene.xml", out_dir / "scene.usda"

@@ -76,6 +76,13 @@ class Plugin:
     props: dict[str, Value] = field(default_factory=dict)
     children: list[Plugin | Ref] = field(default_factory=list)
 
+    def nested(self, tag: str) -> Plugin | None:
+        """The first plugin with ``tag`` directly inside this one, named or not (a film, ...)."""
+        for v in list(self.props.values()) + list(self.children):
+            if isinstance(v, Plugin) and v.tag == tag:
+                return v
+        return None
+
     def walk(self) -> Iterator[Plugin]:
         """This plugin and every plugin nested in it (depth first, refs not followed)."""
         yield self
@@ -115,8 +122,8 @@ class SceneDesc:
 
     def film_size(self) -> tuple[int, int] | None:
         sensor = self.sensor()
-        film = sensor.props.get("film") if sensor is not None else None
-        if not isinstance(film, Plugin):
+        film = sensor.nested("film") if sensor is not None else None
+        if film is None:
             return None
         return int(film.props.get("width", 768)), int(film.props.get("height", 576))
 
@@ -125,8 +132,8 @@ class SceneDesc:
         sensor = self.sensor()
         if sensor is None:
             return
-        film = sensor.props.get("film")
-        if not isinstance(film, Plugin):
+        film = sensor.nested("film")
+        if film is None:
             film = Plugin("film", "hdrfilm")
             sensor.props["film"] = film
         film.props["width"], film.props["height"] = int(width), int(height)

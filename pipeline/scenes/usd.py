@@ -142,10 +142,7 @@ def write_usd(scene: SceneDesc, path: str | Path) -> None:
             cam = UsdGeom.Camera.Define(stage, "/World/Camera")
             m = sensor.props.get("to_world", Transform.identity()).matrix @ _CAMERA_FLIP
             cam.AddTransformOp().Set(_gf_matrix(m))
-            film = sensor.props.get("film")
-            w, h = 1, 1
-            if isinstance(film, Plugin):
-                w, h = int(film.props.get("width", 768)), int(film.props.get("height", 576))
+            w, h = scene.film_size() or (768, 576)
             fov = float(sensor.props.get("fov", 45.0))
             axis = sensor.props.get("fov_axis", "x")
             focal = 50.0
