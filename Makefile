@@ -10,8 +10,8 @@ WORKERS ?=
 OUT ?=
 RUNARGS := --manifest $(MANIFEST) $(if $(WORKERS),--workers $(WORKERS)) $(if $(OUT),--out $(OUT))
 
-.PHONY: setup llvm smoke run scenes import-scene base-scenes test test-fast lint bench-tracer \
-        validate clean
+.PHONY: setup llvm smoke run scenes groundtruth import-scene base-scenes test test-fast lint \
+        bench-tracer bench-groundtruth validate clean
 
 setup: $(STAMP) llvm
 
@@ -39,6 +39,9 @@ run: setup
 scenes: setup
 	$(PY) -m pipeline scenegen $(RUNARGS)
 
+groundtruth: setup
+	$(PY) -m pipeline groundtruth $(RUNARGS)
+
 # make import-scene FILE=path/to/scene.xml DIR=out/folder
 import-scene: setup
 	@test -n "$(FILE)" -a -n "$(DIR)" || { echo "usage: make import-scene FILE=... DIR=..." >&2; exit 2; }
@@ -63,6 +66,9 @@ lint: setup
 
 bench-tracer: setup
 	$(PY) -m pipeline bench tracer --scene cornell-box --json
+
+bench-groundtruth: setup
+	$(PY) -m pipeline bench groundtruth --scene cornell-box --json
 
 clean:
 	rm -rf runs .pytest_cache .ruff_cache

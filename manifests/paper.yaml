@@ -64,7 +64,15 @@ scenegen:                   # section 6.1: 20 scenes randomized to ~300
     - {base: sphere-on-plane, variants: 11}
 
 groundtruth:
+  crop_size: 25             # one 25 x 25 tile per crop
+  crops_per_variant: 2
+  feature_spp: 8
+  max_chain: 8
   gt_resolution: 256        # 256 x 256 per pixel (depth 4)
+  gt_samples_per_cell: 2
+  parents_per_tile: 16
+  parent_uniform_fraction: 0.25
+  store: log-half
   samples_per_block: [1, 2, 4, 8, 16]
   block_depths: [1, 2, 3, 4, 5]
 

@@ -29,9 +29,14 @@ scenegen:
     - {base: slit-room, variants: 2}
 
 groundtruth:
+  crop_size: 16
+  crops_per_variant: 1
+  feature_spp: 4
   gt_resolution: 64
+  gt_samples_per_cell: 2
   samples_per_block: [1, 4]
-  block_depths: [1, 2]
+  block_depths: [1, 2, 3]
+  parents_per_tile: 8
 
 networks:
   r:

@@ -31,6 +31,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--variant", choices=("llvm_ad_rgb", "cuda_ad_rgb"), default=None,
                    help="Mitsuba variant (default: manifest render.variant)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--limit", type=int, default=None, metavar="N",
+                   help="run only the first N tasks of each stage (to measure what a big "
+                   "manifest costs)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -96,7 +99,7 @@ def _run_stages(args: argparse.Namespace, names: list[str]) -> int:
     code = EXIT_OK
     for name in names:
         report = run_stage(load_stage(IMPLEMENTED[name]), manifest, out_root, executor,
-                           progress=not args.no_progress, threads=threads)
+                           progress=not args.no_progress, threads=threads, limit=args.limit)
         print(f"{name}: {report.ran} ran, {report.skipped} already done, "
               f"{len(report.failed)} failed ({report.seconds:.1f} s)")
         for tid, err in report.failed.items():

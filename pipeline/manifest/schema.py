@@ -222,15 +222,32 @@ def scene_entry_name(e: BaseSceneEntry) -> str:
 
 
 class GroundtruthConfig(Section):
+    crop_size: int = Field(25, ge=1, le=1024, description="Side of the square image crops a "
+                           "task computes (pixels); paper tiles are 25.")
+    crops_per_variant: int = Field(1, ge=1, le=1000, description="Crops per scene variant, "
+                                   "placed at random (seeded) in the image.")
+    feature_spp: int = Field(8, ge=1, le=1024, description="Sub-pixel samples for the G "
+                             "features (means, variances); sample 0 is the pixel centre.")
+    max_chain: int = Field(8, ge=0, le=64, description="Delta (mirror, glass) bounces followed "
+                           "to find the first non-specular vertex.")
     gt_resolution: int = Field(
         256, description="GT field grid side over the square; a power of 4 (256 = depth 4)."
     )
+    gt_samples_per_cell: int = Field(2, ge=1, le=1024, description="Stratified samples per "
+                                     "GT cell; 2 or more give a per-cell error estimate.")
     samples_per_block: list[int] = Field(
         [1, 2, 4, 8, 16], min_length=1, description="Sparse sample buffer densities (SPB)."
     )
     block_depths: list[int] = Field(
         [1, 2, 3, 4, 5], min_length=1, description="Sparse sample buffer resolutions 16^depth."
     )
+    parents_per_tile: int = Field(16, ge=1, le=4096, description="Parent blocks per tile whose "
+                                  "16 children are sampled, where a depth has more parents.")
+    parent_uniform_fraction: float = Field(0.25, ge=0, le=1, description="Share of those parents "
+                                           "drawn uniformly; the rest proportional to GT energy.")
+    store: Literal["log-half", "float32"] = Field(
+        "log-half", description="GT field encoding: float16 of log1p(value / per-pixel scale) "
+        "(half the disk; <= 1 % relative error from 1e-4 to 1e8 times the scale), or float32.")
 
     @field_validator("gt_resolution")
     @classmethod

@@ -68,15 +68,22 @@ class IncidentRadianceTracer:
 
     def _trace_batch(self, p: np.ndarray, n: np.ndarray, w: np.ndarray, seed: int) -> Any:
         """Channel-major (3, M) inputs -> evaluated Color3f of M incident radiance values."""
-        dr, mi = self._dr, self._mi
+        mi = self._mi
         pv = mi.Point3f(*(mi.Float(p[k]) for k in range(3)))
         nv = mi.Vector3f(*(mi.Float(n[k]) for k in range(3)))
         wv = mi.Vector3f(*(mi.Float(w[k]) for k in range(3)))
-        # SurfaceInteraction.offset_p: push the origin off the surface, on the side of w.
-        mag = (1.0 + dr.max(dr.abs(pv))) * mi.math.RayEpsilon
-        mag = dr.mulsign(mag, dr.dot(nv, wv))
-        ray = mi.RayDifferential3f(mi.Ray3f(dr.fma(mag, nv, pv), wv))
         self.sampler.seed(seed, p.shape[1])
-        radiance, _, _ = self.integrator.sample(self.scene, self.sampler, ray, None, True)
-        dr.eval(radiance)  # one kernel for all three channels, not one per channel read
+        radiance = self.radiance(pv, nv, wv, True, self.sampler)
+        self._dr.eval(radiance)  # one kernel for all three channels, not one per channel read
         return radiance
+
+    def radiance(self, p: Any, n: Any, w: Any, active: Any, sampler: Any) -> Any:
+        """Dr.Jit form: L_i at points ``p`` (normals ``n``) from directions ``w``; zero where
+        ``active`` is False. ``sampler`` must be seeded for the width of the arrays."""
+        dr, mi = self._dr, self._mi
+        # SurfaceInteraction.offset_p: push the origin off the surface, on the side of w.
+        mag = (1.0 + dr.max(dr.abs(p))) * mi.math.RayEpsilon
+        mag = dr.mulsign(mag, dr.dot(n, w))
+        ray = mi.RayDifferential3f(mi.Ray3f(dr.fma(mag, n, p), w))
+        radiance, _, _ = self.integrator.sample(self.scene, sampler, ray, None, active)
+        return dr.select(active, radiance, 0.0)

@@ -215,8 +215,10 @@ def run_stage(
     *,
     progress: bool = True,
     threads: int | None = None,
+    limit: int | None = None,
 ) -> StageReport:
-    """Run every missing task of ``stage``; publish the index when all tasks succeeded or ran."""
+    """Run every missing task of ``stage`` (only the first ``limit`` tasks if given: a probe of
+    the cost of a big run); publish the index of the tasks that are done."""
     t0 = time.perf_counter()
     out_root = Path(out_root)
     stage_dir = out_root / stage.name
@@ -226,6 +228,8 @@ def run_stage(
         remove_stale_tmp(stage_dir)
         upstream = {dep: StageOutputs.load(out_root, dep) for dep in stage.depends_on}
         tasks = stage.tasks(manifest, upstream)
+        if limit is not None:
+            tasks = tasks[:limit]
         ids = [t.id for t in tasks]
         if len(set(ids)) != len(ids):
             raise ValueError(f"stage {stage.name}: duplicate task ids")

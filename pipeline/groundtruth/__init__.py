@@ -1,0 +1,7 @@
+"""The groundtruth stage (paper sections 3, 4.1, 6.1; DESIGN.md sections 2-4 and 10).
+
+Per scene variant and image crop: G-buffer features at the first non-specular vertex of each
+pixel, tile frames, the ground-truth incident radiance field of every valid pixel on a G x G grid
+over its tile-frame square, and sparse sample buffers at every (samples per block, depth) pair.
+``dataset`` is what later stages read.
+"""
