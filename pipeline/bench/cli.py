@@ -7,18 +7,22 @@ import json
 import sys
 
 
+def _report(args: argparse.Namespace, result: dict, rate_key: str, what: str) -> int:
+    if args.json:
+        print(json.dumps(result, indent=1))
+    else:
+        print(f"{result['scene']}: {what} {result[rate_key] / 1e6:.2f} M paths/s, "
+              f"mitsuba path {result['mitsuba_paths_per_s'] / 1e6:.2f} M paths/s, "
+              f"ratio {result['ratio']:.3f}", file=sys.stdout)
+    return 0
+
+
 def _bench_tracer(args: argparse.Namespace) -> int:
     from pipeline.bench.tracer import bench_tracer
 
     result = bench_tracer(args.scene, max_depth=args.max_depth, spp=args.spp,
                           repeats=args.repeats, variant=args.variant, seed=args.seed)
-    if args.json:
-        print(json.dumps(result, indent=1))
-    else:
-        print(f"{result['scene']}: ours {result['ours_paths_per_s'] / 1e6:.2f} M paths/s, "
-              f"mitsuba path {result['mitsuba_paths_per_s'] / 1e6:.2f} M paths/s, "
-              f"ratio {result['ratio']:.3f}", file=sys.stdout)
-    return 0
+    return _report(args, result, "ours_paths_per_s", "ours")
 
 
 def _bench_groundtruth(args: argparse.Namespace) -> int:
@@ -27,13 +31,16 @@ def _bench_groundtruth(args: argparse.Namespace) -> int:
     result = bench_groundtruth(args.scene, max_depth=args.max_depth, crop=args.crop,
                                resolution=args.resolution, spc=args.spc, repeats=args.repeats,
                                variant=args.variant, seed=args.seed)
-    if args.json:
-        print(json.dumps(result, indent=1))
-    else:
-        print(f"{result['scene']}: GT tracing {result['paths_per_s'] / 1e6:.2f} M paths/s, "
-              f"mitsuba path {result['mitsuba_paths_per_s'] / 1e6:.2f} M paths/s, "
-              f"ratio {result['ratio']:.3f}")
-    return 0
+    return _report(args, result, "paths_per_s", "GT tracing")
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scene", required=True, help="Mitsuba 3 XML file or 'cornell-box'")
+    p.add_argument("--max-depth", type=int, default=8, help="path depth for both (default 8)")
+    p.add_argument("--repeats", type=int, default=5, help="timed repetitions (default 5)")
+    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.add_argument("--variant", default="llvm_ad_rgb", choices=("llvm_ad_rgb", "cuda_ad_rgb"))
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
 def add_bench_parser(sub: argparse._SubParsersAction) -> None:
@@ -46,26 +53,16 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
                     "first hits of the camera rays, and mi.render with the path integrator at the "
                     "same max depth, in the same run; medians over --repeats.",
     )
-    t.add_argument("--scene", required=True, help="Mitsuba 3 XML file or 'cornell-box'")
-    t.add_argument("--max-depth", type=int, default=8, help="path depth for both (default 8)")
+    _common(t)
     t.add_argument("--spp", type=int, default=16, help="rays per pixel for both (default 16)")
-    t.add_argument("--repeats", type=int, default=5, help="timed repetitions (default 5)")
-    t.add_argument("--seed", type=int, default=0, help="seed of the rays (default 0)")
-    t.add_argument("--variant", default="llvm_ad_rgb", choices=("llvm_ad_rgb", "cuda_ad_rgb"))
-    t.add_argument("--json", action="store_true", help="print the result as JSON")
     t.set_defaults(bench_func=_bench_tracer)
     g = bsub.add_parser(
         "groundtruth", help="GT field tracing vs Mitsuba's path integrator (paths per second)",
         description="Times the ground-truth field tracing of a central crop (stratified cells in "
                     "tile frames, tracing, reduction) and mi.render with the path integrator at "
                     "the same max depth and about the same number of paths, in the same run.")
-    g.add_argument("--scene", required=True, help="Mitsuba 3 XML file or 'cornell-box'")
-    g.add_argument("--max-depth", type=int, default=8, help="path depth for both (default 8)")
+    _common(g)
     g.add_argument("--crop", type=int, default=16, help="crop side in pixels (default 16)")
     g.add_argument("--resolution", type=int, default=64, help="GT grid side (default 64)")
     g.add_argument("--spc", type=int, default=1, help="samples per cell (default 1)")
-    g.add_argument("--repeats", type=int, default=5, help="timed repetitions (default 5)")
-    g.add_argument("--seed", type=int, default=0, help="seed (default 0)")
-    g.add_argument("--variant", default="llvm_ad_rgb", choices=("llvm_ad_rgb", "cuda_ad_rgb"))
-    g.add_argument("--json", action="store_true", help="print the result as JSON")
     g.set_defaults(bench_func=_bench_groundtruth)

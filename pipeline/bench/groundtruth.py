@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.bench.timing import alternate
 from pipeline.directions.frames import tile_frames
 from pipeline.groundtruth.features import crop_features
 from pipeline.groundtruth.field import trace_fields
@@ -46,11 +47,13 @@ def bench_groundtruth(scene_spec: str, max_depth: int = 8, crop: int = 16,
     paths = len(vidx) * resolution * resolution * spc
     spp = max(1, round(paths / (width * height)))
 
-    def ours(k: int) -> tuple[float, int]:
+    rays = [0]
+
+    def ours(k: int) -> float:
         t0 = time.perf_counter()
-        f = trace_fields(tracer, points, pn, frames, resolution, spc,
-                         task_rng(seed, "bench", k), k)
-        return time.perf_counter() - t0, f.rays
+        f = trace_fields(tracer, points, pn, frames, resolution, spc, k)
+        rays[0] = f.rays
+        return time.perf_counter() - t0
 
     def theirs(k: int) -> float:
         t0 = time.perf_counter()
@@ -58,17 +61,11 @@ def bench_groundtruth(scene_spec: str, max_depth: int = 8, crop: int = 16,
         dr.sync_thread()
         return time.perf_counter() - t0
 
-    ours(10_000)
-    theirs(10_000)  # warm-up: kernel compilation
-    t_ours, t_theirs, rays = [], [], 0
-    for k in range(repeats):
-        t, rays = ours(k)
-        t_ours.append(t)
-        t_theirs.append(theirs(k))
-    rate = rays / statistics.median(t_ours)
+    t_ours, t_theirs = alternate(ours, theirs, repeats)
+    rate = rays[0] / statistics.median(t_ours)
     mi_rate = width * height * spp / statistics.median(t_theirs)
     return {"bench": "groundtruth", "scene": scene_spec, "variant": variant,
             "max_depth": max_depth, "pixels": int(len(vidx)), "gt_resolution": resolution,
-            "samples_per_cell": spc, "rays": int(rays), "mitsuba_spp": spp,
+            "samples_per_cell": spc, "rays": int(rays[0]), "mitsuba_spp": spp,
             "threads": dr.thread_count(), "ours_s": t_ours, "mitsuba_s": t_theirs,
             "paths_per_s": rate, "mitsuba_paths_per_s": mi_rate, "ratio": rate / mi_rate}

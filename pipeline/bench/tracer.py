@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.bench.timing import alternate
 from pipeline.directions.frames import to_world
 from pipeline.directions.square import square_to_local
 from pipeline.render.camera import primary_hits
@@ -60,12 +61,7 @@ def bench_tracer(scene_spec: str, max_depth: int = 8, spp: int = 16, repeats: in
         dr.sync_thread()
         return time.perf_counter() - t0
 
-    run_ours(10_000)
-    run_mitsuba(10_000)  # warm-up: JIT compilation
-    ours, theirs = [], []
-    for k in range(repeats):
-        ours.append(run_ours(k))
-        theirs.append(run_mitsuba(k))
+    ours, theirs = alternate(run_ours, run_mitsuba, repeats)
     ours_rate = len(p) / statistics.median(ours)
     mi_rate = width * height * spp / statistics.median(theirs)
     return {

@@ -74,12 +74,11 @@ def _flat(a: np.ndarray, sl: slice, kind: type = np.float32) -> np.ndarray:
 
 def trace_buffer(tracer: IncidentRadianceTracer, points: np.ndarray, normals: np.ndarray,
                  frame_normals: np.ndarray, tile_of_pixel: np.ndarray, parents: np.ndarray,
-                 depth: int, spb: int, rng: np.random.Generator | None,
-                 seed: int) -> SampleBuffer:
+                 depth: int, spb: int, seed: int) -> SampleBuffer:
     """Trace the buffer of children of ``parents`` (from ``choose_parents`` for ``depth``).
 
-    One Dr.Jit kernel per batch of pixels: lane -> (pixel, parent, child, sample); ``rng`` is
-    unused (all randomness comes from ``seed``).
+    One Dr.Jit kernel per batch of pixels: lane -> (pixel, parent, child, sample); every random
+    number comes from ``seed``.
     """
     dr, mi = tracer._dr, tracer._mi
     p, k = len(points), parents.shape[1]

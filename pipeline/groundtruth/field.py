@@ -57,12 +57,9 @@ def pixel_rays(tracer: IncidentRadianceTracer, points: np.ndarray, normals: np.n
 
 
 def trace_fields(tracer: IncidentRadianceTracer, points: np.ndarray, normals: np.ndarray,
-                 frame_normals: np.ndarray, resolution: int, spc: int,
-                 rng: np.random.Generator | None, seed: int) -> Fields:
-    """Fields of P pixels at ``points`` (P, 3) with shading ``normals`` and tile-frame normals.
-
-    ``rng`` is unused (kept for a uniform signature); all randomness comes from ``seed``.
-    """
+                 frame_normals: np.ndarray, resolution: int, spc: int, seed: int) -> Fields:
+    """Fields of P pixels at ``points`` (P, 3) with shading ``normals`` and tile-frame normals;
+    every random number comes from ``seed``."""
     dr, mi = tracer._dr, tracer._mi
     g, p = int(resolution), len(points)
     per_pixel = g * g * spc

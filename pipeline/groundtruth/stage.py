@@ -93,7 +93,7 @@ class GroundtruthStage(Stage):
         tracer = IncidentRadianceTracer(scene, max(1, m.render.max_depth - 1),
                                         m.render.rays_per_batch)
         fields = trace_fields(tracer, points, normals, frames, gt_cfg.gt_resolution,
-                              gt_cfg.gt_samples_per_cell, ctx.rng("gt"), ctx.seed32("gt"))
+                              gt_cfg.gt_samples_per_cell, ctx.seed32("gt"))
         _check_finite("the GT field", fields.values, tid)
         if fields.stderr is not None:
             _check_finite("the GT field's error estimate", fields.stderr, tid)
@@ -106,8 +106,7 @@ class GroundtruthStage(Stage):
                                      ctx.rng("parents", depth))
             for spb in gt_cfg.samples_per_block:
                 buf = trace_buffer(tracer, points, normals, frames, tile_of_pixel, parents, depth,
-                                   spb, ctx.rng("buffer", spb, depth),
-                                   ctx.seed32("buffer", spb, depth))
+                                   spb, ctx.seed32("buffer", spb, depth))
                 _check_finite(f"buffer spb={spb} depth={depth}", buf.mean, tid)
                 _check_finite(f"buffer spb={spb} depth={depth} variance", buf.var, tid)
                 buffers.append(buf)

@@ -28,11 +28,11 @@ def test_constant_sky_without_occluders_is_analytic(mi):
     tracer = IncidentRadianceTracer(scene, max_depth=4)
     pts = np.zeros((3, 3), np.float32)
     n = np.array([[0, 0, 1], [0, 0, 1], _unit([0.3, 0.2, 1.0])], np.float32)
-    f = trace_fields(tracer, pts, n, n, 16, 2, None, seed=1)
+    f = trace_fields(tracer, pts, n, n, 16, 2, seed=1)
     assert np.allclose(f.values, env, rtol=1e-6) and np.all(f.stderr < 1e-6)
     # Tile frame tilted 60 degrees from the pixel's normal: cells below the pixel are exactly 0.
     frame = np.array([_unit([np.sin(np.pi / 3), 0, np.cos(np.pi / 3)])], np.float32)
-    f = trace_fields(tracer, pts[:1], n[:1], frame, 16, 4, None, seed=2)
+    f = trace_fields(tracer, pts[:1], n[:1], frame, 16, 4, seed=2)
     g = 16
     centre = (np.arange(g) + 0.5) / g
     u, v = np.meshgrid(centre, centre, indexing="ij")
@@ -51,7 +51,7 @@ def test_inside_emitting_sphere_depth_one(mi):
             "type": "area", "radiance": {"type": "rgb", "value": [3.0, 2.0, 1.0]}}}})
     tracer = IncidentRadianceTracer(scene, max_depth=1)
     n = _unit(np.random.default_rng(0).normal(size=(4, 3))).astype(np.float32)
-    f = trace_fields(tracer, np.zeros((4, 3), np.float32), n, n, 8, 1, None, seed=3)
+    f = trace_fields(tracer, np.zeros((4, 3), np.float32), n, n, 8, 1, seed=3)
     assert np.allclose(f.values, [3.0, 2.0, 1.0], rtol=1e-5) and f.stderr is None
 
 
@@ -71,7 +71,7 @@ def test_gt_integrates_to_cosine_sampled_irradiance(mi, box_pixels):
     """pi * mean(field) == irradiance from cosine-sampled L_i (frame = the pixel's normal)."""
     scene, pts, nrm = box_pixels
     tracer = IncidentRadianceTracer(scene, max_depth=4)
-    f = trace_fields(tracer, pts, nrm, nrm, 32, 2, None, seed=7)
+    f = trace_fields(tracer, pts, nrm, nrm, 32, 2, seed=7)
     e_gt = irradiance(f.values) @ LUMINANCE
     se_gt = np.pi * np.sqrt((f.stderr.astype(np.float64) ** 2).sum((1, 2))) / 32**4
     rng = np.random.default_rng(8)
@@ -98,11 +98,11 @@ def test_sparse_block_means_agree_with_gt(mi, box_pixels):
     tracer = IncidentRadianceTracer(scene, max_depth=3)
     frames = np.tile(_unit(nrm.mean(0)), (len(pts), 1)).astype(np.float32)  # one tile
     tiles = np.zeros(len(pts), np.int32)
-    f = trace_fields(tracer, pts, nrm, frames, 16, 4, None, seed=11)
+    f = trace_fields(tracer, pts, nrm, frames, 16, 4, seed=11)
     tested = 0
     for depth in (1, 2):
         parents = choose_parents(f.values, tiles, 1, depth, 16, 0.25, np.random.default_rng(1))
-        buf = trace_buffer(tracer, pts, nrm, frames, tiles, parents, depth, 8, None, seed=12)
+        buf = trace_buffer(tracer, pts, nrm, frames, tiles, parents, depth, 8, seed=12)
         gt = block_means(f.values @ LUMINANCE.astype(np.float32), depth)  # (P, n, n)
         d, iu, iv = parents[0].T
         from pipeline.directions import blocks as B
