@@ -14,6 +14,9 @@
     meta.json        crop, rays traced, GT error summary
     timing.json      seconds spent (the only file that differs between two runs of a task)
 
+Fields and buffers are traced with ``render.max_depth - 1`` (the camera segment counts as one), so
+a guided camera path built on them has the manifest's depth.
+
 ``open_crop(folder)`` gives all of it back as numpy arrays::
 
     crop = open_crop(path)                  # a folder listed in groundtruth/index.json

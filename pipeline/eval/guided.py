@@ -1,0 +1,275 @@
+"""Guided unbiased rendering (DESIGN.md section 7): a Mitsuba integrator registered as ``guided``.
+
+Camera paths follow delta chains (vertices whose BSDF has a delta lobe and no smooth one) as
+Mitsuba's ``path`` does. At the FIRST vertex whose BSDF has a smooth component (and that is not an
+emitter), the next direction is chosen by one-sample MIS between the BSDF and the pixel's guide:
+
+    with probability alpha:  uv ~ guide leaf distribution of the pixel (``LeafDistributionDr``),
+                             w = Frame3f(n_tile).to_world(square_to_local(uv))
+    otherwise:               w ~ BSDF sampling
+
+    p_guide(w) = p_square(uv(w)) * max(cos_tile(w), 0) / pi          (0 below the tile horizon)
+    p_mix(w)   = alpha * p_guide(w) + (1 - alpha) * p_bsdf(w)          (solid angle)
+    weight     = f(w) cos(w) / p_mix(w)                                 (0 where p_mix = 0)
+
+``p_guide`` is always evaluated from the direction (square <-> direction round trip), so the same
+function of ``w`` serves sampling weights and MIS weights. A BSDF sample from a delta lobe (e.g.
+the specular part of smooth plastic) cannot be produced by the guide: its weight is
+``bsdf_weight / (1 - alpha)`` and no MIS applies to what it hits. A guide direction below the
+shading surface has ``f = 0``: weight 0. Since BSDF sampling is chosen with probability
+``1 - alpha > 0`` and covers the BSDF's support, the estimator is unbiased for any alpha < 1.
+
+Next-event estimation runs at every vertex with a smooth BSDF, with the power heuristic
+(as Mitsuba's ``path``): ``w_nee = p_light^2 / (p_light^2 + p_dir^2)`` and an emitter hit by a
+sampled direction gets ``p_dir^2 / (p_dir^2 + p_light^2)``, where ``p_dir`` is ``p_mix`` at the
+guided vertex and ``p_bsdf`` elsewhere. Deeper vertices are ordinary path tracing. Russian
+roulette, ``max_depth`` (-1: infinite; 1: emitters seen directly only) and ``rr_depth`` follow
+Mitsuba's ``path`` exactly. Without a guide, or with alpha = 0, this is ``path`` in expectation.
+
+The pixel index of each camera sample is taken from ``sample_rays``: this class overrides it,
+computes ``row = y * width + x`` from the discrete film position of each sample (clamped to the
+film) and keeps it for the following ``sample()`` call of the same ``render()``.
+
+Usage (after ``init_mitsuba``)::
+
+    from pipeline.eval.guided import Guide, register
+    register()                       # also done on import when a variant is already set
+    integrator = mi.load_dict({"type": "guided", "max_depth": 5})
+    integrator.set_guide(Guide.from_numpy(dist, normals, alpha, width, height))
+    image = mi.render(scene, integrator=integrator, spp=64)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from pipeline.directions.guiding import LeafDistribution
+from pipeline.directions.guiding_dr import LeafDistributionDr
+from pipeline.directions.square import INV_PI, local_to_square, square_to_local
+
+NAME = "guided"
+
+
+def _mis_weight(pdf_a: Any, pdf_b: Any) -> Any:
+    """Power heuristic ``a^2 / (a^2 + b^2)`` (0 where not finite), as Mitsuba's ``path``."""
+    a2, b2 = dr.square(pdf_a), dr.square(pdf_b)
+    w = a2 / (a2 + b2)
+    return dr.select(dr.isfinite(w), w, 0.0)
+
+
+@dataclass
+class Guide:
+    """Per-pixel guide of a film: leaf distributions, tile-frame normals and selection alpha."""
+
+    dist: LeafDistributionDr
+    """Rows are film pixels, row = y * width + x."""
+    normals: Any
+    """mi.Vector3f of width * height unit tile-frame normals (world space)."""
+    alpha: Any
+    """mi.Float of width * height guide selection probabilities in [0, 1)."""
+    width: int
+    height: int
+
+    @classmethod
+    def from_numpy(cls, dist: LeafDistribution | LeafDistributionDr, normals: np.ndarray,
+                   alpha: np.ndarray | float, width: int, height: int) -> Guide:
+        """Build from numpy: ``normals`` (P, 3) or (3,), ``alpha`` (P,) or a scalar.
+
+        Normals are normalized; alpha is clipped to [0, 1] (NaN -> 0). alpha = 1 is unbiased only
+        where the tile hemisphere covers the BSDF's support.
+        """
+        p = int(width) * int(height)
+        if isinstance(dist, LeafDistribution):
+            dist = LeafDistributionDr(dist)
+        if dr.width(dist.cdf) != p * dist.n_leaves:
+            raise ValueError(f"the guide must have {p} rows (width * height), "
+                             f"got {dr.width(dist.cdf) // dist.n_leaves}")
+        n = np.broadcast_to(np.asarray(normals, dtype=np.float64), (p, 3))
+        norm = np.linalg.norm(n, axis=1, keepdims=True)
+        if not np.all(np.isfinite(n)) or np.any(norm == 0):
+            raise ValueError("tile normals must be finite and non-zero")
+        n = (n / norm).astype(np.float32)
+        a = np.broadcast_to(np.asarray(alpha, dtype=np.float64), (p,))
+        a = np.clip(np.nan_to_num(a, nan=0.0), 0.0, 1.0).astype(np.float32)
+        return cls(dist=dist, normals=mi.Vector3f(n[:, 0], n[:, 1], n[:, 2]), alpha=mi.Float(a),
+                   width=int(width), height=int(height))
+
+
+def _integrator_class() -> type:
+    """The integrator class for the active variant (Mitsuba's base classes depend on it)."""
+    from mitsuba.ad.integrators.common import ADIntegrator
+
+    class GuidedIntegrator(ADIntegrator):
+        """Path tracing with NEE and a one-sample MIS guide at the first non-delta vertex."""
+
+        def __init__(self, props: Any) -> None:
+            super().__init__(props)
+            self._guide: Guide | None = None
+            self._pixel: Any = None
+            self._nee_uses_mixture = True  # False: a deliberately biased variant (tests only)
+
+        def set_guide(self, guide: Guide | None) -> None:
+            """Use ``guide`` in the following renders (None: plain path tracing)."""
+            self._guide = guide
+
+        def to_string(self) -> str:
+            return (f"GuidedIntegrator[max_depth = {self.max_depth}, rr_depth = {self.rr_depth}, "
+                    f"guide = {self._guide is not None}]")
+
+        def sample_rays(self, scene: Any, sensor: Any, sampler: Any) -> Any:
+            ray, weight, pos = super().sample_rays(scene, sensor, sampler)
+            self._pixel = None
+            g = self._guide
+            if g is not None:
+                w, h = (int(v) for v in sensor.film().size())
+                if (w, h) != (g.width, g.height):
+                    raise ValueError(f"guide is {g.width} x {g.height}, film is {w} x {h}")
+                x = mi.UInt32(dr.clip(dr.floor(pos.x), 0, w - 1))
+                y = mi.UInt32(dr.clip(dr.floor(pos.y), 0, h - 1))
+                self._pixel = y * w + x
+            return ray, weight, pos
+
+        def _guide_pdf(self, dist: Any, pixel: Any, frame: Any, d: Any, active: Any) -> Any:
+            """Solid-angle density of the guide at world direction ``d``."""
+            local = frame.to_local(d)
+            u, v, valid = local_to_square(local.x, local.y, local.z)
+            active = active & valid
+            p_sq = dist.pdf(pixel, mi.Point2f(u, v), active)
+            return dr.select(active, p_sq * dr.maximum(local.z, 0.0) * INV_PI, 0.0)
+
+        @dr.syntax
+        def sample(self, mode: Any, scene: Any, sampler: Any, ray: Any, δL: Any, state_in: Any,
+                   active: Any, **kwargs: Any) -> Any:
+            if mode != dr.ADMode.Primal:
+                raise NotImplementedError("the guided integrator renders primal images only")
+            g = self._guide
+            pixel = self._pixel
+            guided = g is not None and pixel is not None and dr.width(pixel) == dr.width(ray.o)
+            ctx = mi.BSDFContext()
+            dist, alpha_px, frame = None, mi.Float(0.0), mi.Frame3f(mi.Vector3f(0, 0, 1))
+            if guided:
+                dist = g.dist
+                alpha_px = dr.gather(mi.Float, g.alpha, pixel)
+                frame = mi.Frame3f(dr.gather(mi.Vector3f, g.normals, pixel))
+
+            ray = mi.Ray3f(ray)
+            depth = mi.UInt32(0)
+            L = mi.Spectrum(0.0)
+            beta = mi.Spectrum(1.0)
+            eta = mi.Float(1.0)
+            active = mi.Bool(active)
+            valid_ray = mi.Bool(False)
+            on_chain = mi.Bool(True)  # only delta vertices so far
+            prev_si = dr.zeros(mi.SurfaceInteraction3f)
+            prev_pdf = mi.Float(1.0)
+            prev_delta = mi.Bool(True)
+
+            while dr.hint(active, max_iterations=self.max_depth, label="guided"):
+                si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All,
+                                         coherent=(depth == 0), active=active)
+
+                # ---- emitter hit by the previous sampled direction (MIS with NEE) ----
+                ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
+                em_pdf = scene.pdf_emitter_direction(prev_si, ds, active & ~prev_delta)
+                mis = _mis_weight(prev_pdf, em_pdf)
+                L += beta * mis * ds.emitter.eval(si, active & (prev_pdf > 0))
+
+                active_next = active & (depth + 1 < self.max_depth) & si.is_valid()
+                bsdf = si.bsdf(ray)
+                smooth = mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+                g_here = mi.Bool(False)
+                if guided:
+                    no_emitter = si.emitter(scene) == None  # noqa: E711
+                    g_here = on_chain & active_next & smooth & no_emitter
+                on_chain &= ~smooth
+                a_here = dr.select(g_here, alpha_px, 0.0)
+
+                # ---- next-event estimation ----
+                active_em = active_next & smooth
+                ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), True,
+                                                               active_em)
+                active_em &= ds.pdf != 0.0
+                f_em, p_em = bsdf.eval_pdf(ctx, si, si.to_local(ds.d), active_em)
+                if guided and self._nee_uses_mixture:
+                    pg_em = self._guide_pdf(dist, pixel, frame, ds.d, g_here & active_em)
+                    p_em = dr.select(g_here, a_here * pg_em + (1.0 - a_here) * p_em, p_em)
+                mis_em = dr.select(ds.delta, 1.0, _mis_weight(ds.pdf, p_em))
+                L += dr.select(active_em, beta * mis_em * f_em * em_weight, 0.0)
+
+                # ---- direction sampling: BSDF, or the guide/BSDF mixture ----
+                s_sel = sampler.next_1d()
+                bs, bsdf_weight = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(),
+                                              active_next)
+                wo = si.to_world(bs.wo)
+                next_pdf = mi.Float(bs.pdf)
+                next_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+                next_eta = mi.Float(bs.eta)
+                if guided:
+                    pick = g_here & (s_sel < a_here)
+                    s_leaf = sampler.next_1d()
+                    s_uv = sampler.next_2d()
+                    uv, _ = dist.sample(pixel, s_leaf, s_uv, pick)
+                    x, y, z = square_to_local(uv.x, uv.y)
+                    wo = dr.select(pick, frame.to_world(mi.Vector3f(x, y, z)), wo)
+                    next_delta &= ~pick
+                    mixed = g_here & ~next_delta
+                    f_mix, pb_mix = bsdf.eval_pdf(ctx, si, si.to_local(wo), mixed)
+                    pg_mix = self._guide_pdf(dist, pixel, frame, wo, mixed)
+                    p_mix = a_here * pg_mix + (1.0 - a_here) * pb_mix
+                    w_mix = dr.select(p_mix > 0.0, f_mix / p_mix, 0.0)
+                    inv_b = dr.select(a_here < 1.0, dr.rcp(1.0 - a_here), 0.0)
+                    bsdf_weight = dr.select(mixed, w_mix,
+                                            dr.select(g_here, bsdf_weight * inv_b, bsdf_weight))
+                    next_pdf = dr.select(mixed, p_mix,
+                                         dr.select(g_here, (1.0 - a_here) * bs.pdf, next_pdf))
+                    next_eta = dr.select(pick, 1.0, next_eta)
+
+                ray = si.spawn_ray(wo)
+                beta *= bsdf_weight
+                eta *= next_eta
+                valid_ray |= active & si.is_valid() & ~mi.has_flag(bs.sampled_type,
+                                                                   mi.BSDFFlags.Null)
+                prev_si = si
+                prev_pdf = next_pdf
+                prev_delta = next_delta
+
+                # ---- stopping criterion (as Mitsuba's path) ----
+                depth[si.is_valid()] += 1
+                beta_max = dr.max(mi.unpolarized_spectrum(beta))
+                rr_prob = dr.minimum(beta_max * dr.square(eta), 0.95)
+                rr_active = depth >= self.rr_depth
+                rr_continue = sampler.next_1d() < rr_prob
+                beta[rr_active] *= dr.rcp(rr_prob)
+                active = active_next & (~rr_active | rr_continue) & (beta_max != 0.0)
+
+            return L, valid_ray, [], L
+
+    return GuidedIntegrator
+
+
+_REGISTERED: set[str] = set()
+
+
+def register() -> None:
+    """Register the ``guided`` integrator for the active Mitsuba variant (idempotent)."""
+    variant = mi.variant()
+    if variant is None:
+        raise RuntimeError("set a Mitsuba variant (init_mitsuba) before registering 'guided'")
+    if variant in _REGISTERED:
+        return
+    cls = _integrator_class()
+    mi.register_integrator(NAME, lambda props: cls(props))
+    _REGISTERED.add(variant)
+
+
+def _register_if_ready() -> None:
+    if mi.variant() is not None:
+        register()
+
+
+_register_if_ready()
