@@ -11,7 +11,7 @@ OUT ?=
 RUNARGS := --manifest $(MANIFEST) $(if $(WORKERS),--workers $(WORKERS)) $(if $(OUT),--out $(OUT))
 
 .PHONY: setup llvm smoke run scenes groundtruth import-scene base-scenes test test-fast lint \
-        bench-tracer bench-groundtruth validate clean
+        bench-tracer bench-groundtruth bench-guided validate clean
 
 setup: $(STAMP) llvm
 
@@ -69,6 +69,9 @@ bench-tracer: setup
 
 bench-groundtruth: setup
 	$(PY) -m pipeline bench groundtruth --scene cornell-box --json
+
+bench-guided: setup
+	$(PY) -m pipeline bench guided --scene cornell-box --json
 
 clean:
 	rm -rf runs .pytest_cache .ruff_cache

@@ -72,3 +72,16 @@ def test_bench_bad_scene_is_exit_2(repo_root, tmp_path):
     r = _cli(repo_root, "bench", "tracer", "--scene", str(bad))
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and str(bad) in r.stderr
+
+
+@pytest.mark.parametrize(("bench", "keys"), [
+    ("groundtruth", ("paths_per_s", "mitsuba_paths_per_s", "ratio")),
+    ("guided", ("guided_s_per_spp", "path_s_per_spp", "ratio")),
+])
+def test_other_benches_print_json(repo_root, bench, keys):
+    extra = ["--resolution", "16", "--crop", "8"] if bench == "groundtruth" else ["--spp", "1"]
+    r = _cli(repo_root, "bench", bench, "--scene", "cornell-box", "--json", "--repeats", "1",
+             "--max-depth", "3", *extra)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert all(out[k] > 0 for k in keys)

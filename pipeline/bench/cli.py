@@ -34,6 +34,19 @@ def _bench_groundtruth(args: argparse.Namespace) -> int:
     return _report(args, result, "paths_per_s", "GT tracing")
 
 
+def _bench_guided(args: argparse.Namespace) -> int:
+    from pipeline.bench.guided import bench_guided
+
+    r = bench_guided(args.scene, max_depth=args.max_depth, spp=args.spp, repeats=args.repeats,
+                     variant=args.variant, seed=args.seed)
+    if args.json:
+        print(json.dumps(r, indent=1))
+    else:
+        print(f"{r['scene']}: guided {r['guided_s_per_spp'] * 1e3:.2f} ms/spp, path "
+              f"{r['path_s_per_spp'] * 1e3:.2f} ms/spp, ratio {r['ratio']:.3f}")
+    return 0
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", required=True, help="Mitsuba 3 XML file or 'cornell-box'")
     p.add_argument("--max-depth", type=int, default=8, help="path depth for both (default 8)")
@@ -66,3 +79,11 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--resolution", type=int, default=64, help="GT grid side (default 64)")
     g.add_argument("--spc", type=int, default=1, help="samples per cell (default 1)")
     g.set_defaults(bench_func=_bench_groundtruth)
+    q = bsub.add_parser(
+        "guided", help="guided integrator vs Mitsuba's path: seconds per sample per pixel",
+        description="Renders the scene with the guided integrator (a depth-2 leaf guide, alpha "
+                    "0.5) and with Mitsuba's path integrator at the same depth and spp, in the "
+                    "same run; medians over --repeats.")
+    _common(q)
+    q.add_argument("--spp", type=int, default=16, help="samples per pixel (default 16)")
+    q.set_defaults(bench_func=_bench_guided)
