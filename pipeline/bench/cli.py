@@ -4,17 +4,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 
-def _report(args: argparse.Namespace, result: dict, rate_key: str, what: str) -> int:
-    if args.json:
-        print(json.dumps(result, indent=1))
-    else:
-        print(f"{result['scene']}: {what} {result[rate_key] / 1e6:.2f} M paths/s, "
-              f"mitsuba path {result['mitsuba_paths_per_s'] / 1e6:.2f} M paths/s, "
-              f"ratio {result['ratio']:.3f}", file=sys.stdout)
+def _report(args: argparse.Namespace, result: dict, line: str) -> int:
+    """Print the result as JSON (--json) or as one line."""
+    print(json.dumps(result, indent=1) if args.json else line)
     return 0
+
+
+def _rates(result: dict, rate_key: str, what: str) -> str:
+    return (f"{result['scene']}: {what} {result[rate_key] / 1e6:.2f} M paths/s, mitsuba path "
+            f"{result['mitsuba_paths_per_s'] / 1e6:.2f} M paths/s, ratio {result['ratio']:.3f}")
 
 
 def _bench_tracer(args: argparse.Namespace) -> int:
@@ -22,7 +22,7 @@ def _bench_tracer(args: argparse.Namespace) -> int:
 
     result = bench_tracer(args.scene, max_depth=args.max_depth, spp=args.spp,
                           repeats=args.repeats, variant=args.variant, seed=args.seed)
-    return _report(args, result, "ours_paths_per_s", "ours")
+    return _report(args, result, _rates(result, "ours_paths_per_s", "ours"))
 
 
 def _bench_groundtruth(args: argparse.Namespace) -> int:
@@ -31,7 +31,7 @@ def _bench_groundtruth(args: argparse.Namespace) -> int:
     result = bench_groundtruth(args.scene, max_depth=args.max_depth, crop=args.crop,
                                resolution=args.resolution, spc=args.spc, repeats=args.repeats,
                                variant=args.variant, seed=args.seed)
-    return _report(args, result, "paths_per_s", "GT tracing")
+    return _report(args, result, _rates(result, "paths_per_s", "GT tracing"))
 
 
 def _bench_guided(args: argparse.Namespace) -> int:
@@ -39,12 +39,8 @@ def _bench_guided(args: argparse.Namespace) -> int:
 
     r = bench_guided(args.scene, max_depth=args.max_depth, spp=args.spp, repeats=args.repeats,
                      variant=args.variant, seed=args.seed)
-    if args.json:
-        print(json.dumps(r, indent=1))
-    else:
-        print(f"{r['scene']}: guided {r['guided_s_per_spp'] * 1e3:.2f} ms/spp, path "
-              f"{r['path_s_per_spp'] * 1e3:.2f} ms/spp, ratio {r['ratio']:.3f}")
-    return 0
+    return _report(args, r, f"{r['scene']}: guided {r['guided_s_per_spp'] * 1e3:.2f} ms/spp, "
+                   f"path {r['path_s_per_spp'] * 1e3:.2f} ms/spp, ratio {r['ratio']:.3f}")
 
 
 def _common(p: argparse.ArgumentParser) -> None:

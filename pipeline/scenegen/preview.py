@@ -94,16 +94,6 @@ def tonemap(image: np.ndarray) -> np.ndarray:
 
 
 def write_png(path: str | Path, rgb8: np.ndarray) -> None:
-    import OpenImageIO as oiio
+    from pipeline.storage.images import write_image
 
-    from pipeline.storage.atomic import tmp_sibling
-
-    path = Path(path)
-    tmp = tmp_sibling(path).with_suffix(".png")
-    out = oiio.ImageOutput.create(str(tmp))
-    spec = oiio.ImageSpec(rgb8.shape[1], rgb8.shape[0], rgb8.shape[2], oiio.UINT8)
-    if out is None or not out.open(str(tmp), spec):
-        raise OSError(f"{path}: cannot write PNG: {oiio.geterror()}")
-    out.write_image(np.ascontiguousarray(rgb8))
-    out.close()
-    tmp.replace(path)
+    write_image(path, rgb8)

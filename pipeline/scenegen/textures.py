@@ -6,13 +6,10 @@ texture is determined by the seed it was drawn with. Values are linear RGB in [0
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-
-from pipeline.storage.atomic import tmp_sibling
 
 Pattern = Callable[[np.random.Generator, int], np.ndarray]
 
@@ -103,29 +100,16 @@ def linear_to_srgb(x: np.ndarray) -> np.ndarray:
 
 def write_texture(path: str | Path, rgb: np.ndarray) -> None:
     """Write linear RGB (H, W, 3): ``.png`` as 8-bit sRGB, ``.exr`` as float (atomic)."""
-    import OpenImageIO as oiio
+    from pipeline.storage.images import write_image
 
     path = Path(path)
-    rgb = np.ascontiguousarray(rgb, dtype=np.float32)
+    rgb = np.asarray(rgb, dtype=np.float32)
     if not np.all(np.isfinite(rgb)) or rgb.min() < 0:
         raise ValueError(f"{path}: texture values must be finite and >= 0")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = tmp_sibling(path).with_suffix(path.suffix)
     if path.suffix.lower() == ".png":
-        data = np.round(linear_to_srgb(rgb) * 255).astype(np.uint8)
-        spec = oiio.ImageSpec(rgb.shape[1], rgb.shape[0], 3, oiio.UINT8)
+        write_image(path, np.round(linear_to_srgb(rgb) * 255).astype(np.uint8))
     else:
-        data = rgb
-        spec = oiio.ImageSpec(rgb.shape[1], rgb.shape[0], 3, oiio.FLOAT)
-    out = oiio.ImageOutput.create(str(tmp))
-    if out is None or not out.open(str(tmp), spec):
-        raise OSError(f"{path}: cannot write texture: {oiio.geterror()}")
-    try:
-        if not out.write_image(data):
-            raise OSError(f"{path}: cannot write texture: {out.geterror()}")
-    finally:
-        out.close()
-    os.replace(tmp, path)
+        write_image(path, rgb)
 
 
 def make_texture(pattern: str, rng: np.random.Generator, size: int = 256) -> np.ndarray:

@@ -216,6 +216,12 @@ def look_at(origin, target, up) -> np.ndarray:
     return m
 
 
+def up_for(d) -> tuple[float, float, float]:
+    """An up vector for ``look_at`` that is not parallel to the direction ``d``."""
+    d = np.asarray(d, dtype=np.float64)
+    return (1.0, 0.0, 0.0) if abs(d[1]) > 0.99 * np.linalg.norm(d) else (0.0, 1.0, 0.0)
+
+
 def camera_frame(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(origin, unit direction, unit up) of a Mitsuba camera ``to_world`` matrix."""
     m = np.asarray(m, dtype=np.float64)

@@ -33,6 +33,7 @@ from pipeline.scenes.model import (
     look_at,
     plugin_from_json,
     plugin_to_json,
+    up_for,
 )
 from pipeline.scenes.ply import write_ply
 from pipeline.storage.atomic import tmp_sibling
@@ -52,10 +53,6 @@ def _prim_name(s: str, used: set[str]) -> str:
         name, k = f"{base}_{k}", k + 1
     used.add(name)
     return name
-
-
-def _up_for(d: np.ndarray) -> tuple[float, float, float]:
-    return (1.0, 0.0, 0.0) if abs(d[1]) > 0.99 * np.linalg.norm(d) else (0.0, 1.0, 0.0)
 
 
 def _gf_matrix(m: np.ndarray):
@@ -215,7 +212,7 @@ def write_usd(scene: SceneDesc, path: str | Path) -> None:
                     # Mitsuba: `direction` is where the light travels, `sun_direction` points
                     # at the sun. A distant light shines along its local -z.
                     travel = np.asarray(d.value) * (1.0 if t == "directional" else -1.0)
-                    m = look_at((0, 0, 0), -travel, _up_for(travel))
+                    m = look_at((0, 0, 0), -travel, up_for(travel))
                     light.AddTransformOp().Set(_gf_matrix(m))
                 c = _colour(emitter.props.get("irradiance")) or (1.0, 1.0, 1.0)
                 light.CreateIntensityAttr(max(c))

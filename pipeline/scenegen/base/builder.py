@@ -15,7 +15,7 @@ import numpy as np
 import trimesh
 
 from pipeline.scenegen.textures import make_texture, write_texture
-from pipeline.scenes.model import RGB, Plugin, Ref, SceneDesc, Transform, Vec, look_at
+from pipeline.scenes.model import RGB, Plugin, Ref, SceneDesc, Transform, Vec, look_at, up_for
 from pipeline.scenes.ply import write_ply
 
 Vec3 = Sequence[float]
@@ -26,11 +26,6 @@ def _rgb(c: float | Vec3) -> RGB:
         return RGB((float(c),) * 3)
     r, g, b = (float(x) for x in c)  # type: ignore[union-attr]
     return RGB((r, g, b))
-
-
-def _up_for(d: np.ndarray) -> tuple[float, float, float]:
-    """An up vector not parallel to ``d``."""
-    return (1.0, 0.0, 0.0) if abs(d[1]) > 0.99 * np.linalg.norm(d) else (0.0, 1.0, 0.0)
 
 
 def box_uvs(mesh: trimesh.Trimesh, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray,
@@ -161,7 +156,7 @@ class SceneBuilder:
         self._unique(name)
         c, n = np.asarray(center, float), np.asarray(normal, float)
         n = n / np.linalg.norm(n)
-        frame = look_at(c, c + n, up if up is not None else _up_for(n))
+        frame = look_at(c, c + n, up if up is not None else up_for(n))
         m = frame @ np.diag([size[0] / 2, size[1] / 2, 1.0, 1.0])
         return self._shape(Plugin("shape", "rectangle", name, props={"to_world": Transform(m)}),
                            material, emitter)
@@ -175,7 +170,7 @@ class SceneBuilder:
     def spot_light(self, origin: Vec3, target: Vec3, intensity: float | Vec3,
                    cutoff_angle: float = 30.0, beam_width: float = 20.0) -> None:
         self.root.children.append(Plugin("emitter", "spot", props={
-            "to_world": Transform(look_at(origin, target, _up_for(np.subtract(target, origin)))),
+            "to_world": Transform(look_at(origin, target, up_for(np.subtract(target, origin)))),
             "intensity": _rgb(intensity), "cutoff_angle": float(cutoff_angle),
             "beam_width": float(beam_width)}))
 
