@@ -97,11 +97,10 @@ def trace_buffer(tracer: IncidentRadianceTracer, points: np.ndarray, normals: np
     for c, start in enumerate(range(0, p, chunk)):
         sl = slice(start, min(start + chunk, p))
         n = sl.stop - sl.start
-        local_idx, pt, nrm, frame, sampler = pixel_rays(
+        _, pt, nrm, frame, sampler = pixel_rays(
             tracer, points[sl], normals[sl], frame_normals[sl], per_pixel,
             uint32_seed(seed, "buffer", spb, depth, c))
         block = dr.arange(mi.UInt32, n * per_pixel) // spb  # (pixel, parent, child) index
-        del local_idx
 
         bu = dr.gather(mi.Float, mi.Float(_flat(u0, sl)), block)
         bv = dr.gather(mi.Float, mi.Float(_flat(v0, sl)), block)

@@ -7,7 +7,6 @@ A variant is rejected (and redrawn) when it has no emitter, when its camera sits
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -91,9 +90,3 @@ def tonemap(image: np.ndarray) -> np.ndarray:
     k = 0.18 / mean if mean > 0 else 1.0
     x = np.nan_to_num(image * k, nan=0.0, posinf=1.0)
     return np.round(linear_to_srgb(x / (1.0 + x) * 1.6) * 255).astype(np.uint8)
-
-
-def write_png(path: str | Path, rgb8: np.ndarray) -> None:
-    from pipeline.storage.images import write_image
-
-    write_image(path, rgb8)

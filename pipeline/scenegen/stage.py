@@ -92,10 +92,10 @@ class ScenegenStage(Stage):
             measure_frame,
             render_preview,
             tonemap,
-            write_png,
         )
         from pipeline.scenegen.randomize import randomize
         from pipeline.scenes.usd import write_usd
+        from pipeline.storage.images import write_image
 
         mi = init_mitsuba(ctx.manifest.render.variant, threads=ctx.threads)
         sg, out = ctx.manifest.scenegen, ctx.out_dir
@@ -134,7 +134,7 @@ class ScenegenStage(Stage):
             _remove_unused_textures(scene, out)
         write_usd(scene, out / "scene.usda")
         write_exr(out / "preview.exr", {"preview": image})
-        write_png(out / "preview.png", tonemap(image))
+        write_image(out / "preview.png", tonemap(image))
         atomic_write_json(out / "meta.json", {
             "task": ctx.task.id, "base": ctx.task.inputs["base"], "name": ctx.task.inputs["name"],
             "description": description, "variant": variant, "seed": ctx.manifest.seed,
