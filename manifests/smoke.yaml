@@ -52,3 +52,9 @@ networks:
     conv_kernels: 8
     conv_kernel_size: 3
     fc_widths: [16]
+
+eval:                       # one tiny test scene, two short budgets, every method
+  scenes: [slit-room.v000]
+  width: 32
+  reference_spp: 2048
+  budgets: [2, 4]

@@ -4,6 +4,7 @@
     <stage>   --manifest M   one stage (as stages arrive: scenegen, groundtruth, ...)
     validate  --manifest M   check a manifest and print it with defaults filled in
     bench     tracer ...     benchmarks that print JSON (see pipeline.bench)
+    eval-scene --scene F     one scene: every method at every time budget, one report
 
 Exit codes: 0 success, 1 some tasks failed, 2 bad input (manifest, option, file), 130 interrupted.
 """
@@ -67,8 +68,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("validate", help="validate a manifest and print it with defaults")
     p.add_argument("--manifest", "-m", required=True, help="manifest YAML file")
     from pipeline.bench.cli import add_bench_parser
+    from pipeline.eval.cli import add_eval_scene_parser
 
     add_bench_parser(sub)
+    add_eval_scene_parser(sub)
     return parser
 
 
@@ -98,8 +101,12 @@ def _run_stages(args: argparse.Namespace, names: list[str]) -> int:
     threads = threads_per_worker(n)
     code = EXIT_OK
     for name in names:
-        report = run_stage(load_stage(IMPLEMENTED[name]), manifest, out_root, executor,
-                           progress=not args.no_progress, threads=threads, limit=args.limit)
+        stage = load_stage(IMPLEMENTED[name])
+        exclusive = getattr(stage, "exclusive", False)
+        report = run_stage(stage, manifest, out_root,
+                           make_executor(0, 1) if exclusive else executor,
+                           progress=not args.no_progress,
+                           threads=os.cpu_count() if exclusive else threads, limit=args.limit)
         print(f"{name}: {report.ran} ran, {report.skipped} already done, "
               f"{len(report.failed)} failed ({report.seconds:.1f} s)")
         for tid, err in report.failed.items():
@@ -137,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_OK
         if args.command == "bench":
             return args.bench_func(args)
+        if args.command == "eval-scene":
+            return args.eval_func(args)
         parser.error(f"unknown command {args.command}")
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)

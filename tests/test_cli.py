@@ -30,6 +30,13 @@ def test_run_smoke_says_which_stages_ran(repo_root, tmp_path):
     missing = [s for s in STAGE_ORDER if s not in IMPLEMENTED]
     if missing:
         assert "not implemented yet (not run): " + ", ".join(missing) in r.stdout
+    # The eval stage: one report per test scene and a summary listing every method.
+    summary = json.loads((tmp_path / "o" / "eval" / "summary.json").read_text())
+    (scene,) = summary["scenes"].values()
+    assert set(scene["methods"]) == {"pt", "sdtree", "oracle-d1", "oracle-d2", "oracle-d3",
+                                     "samples"}
+    for m in scene["methods"].values():
+        assert len(m["rmse"]) == 2 and all(r > 0 for r in m["rmse"]) and m["unbiased"] is not None
 
 
 def test_cuda_variant_without_gpu_is_a_clear_error(repo_root, mi):

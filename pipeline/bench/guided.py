@@ -28,7 +28,7 @@ def bench_guided(scene_spec: str, max_depth: int = 8, spp: int = 16, repeats: in
     mi = init_mitsuba(variant, source="--variant")
     import drjit as dr
 
-    from pipeline.eval.guided import Guide, register
+    from pipeline.eval.guided import PixelGuide, register
     from pipeline.render.firsthit import first_hits
 
     register()
@@ -42,7 +42,7 @@ def bench_guided(scene_spec: str, max_depth: int = 8, spp: int = 16, repeats: in
     hits = first_hits(mi, scene, film, seed=seed)
     normals = np.where(hits.valid[:, None], hits.normal, np.array([0.0, 0.0, 1.0], np.float32))
     guided = mi.load_dict({"type": "guided", "max_depth": max_depth})
-    guided.set_guide(Guide.from_numpy(dist, normals, 0.5, width, height))
+    guided.set_guide(PixelGuide.from_numpy(dist, normals, 0.5, width, height))
     path = mi.load_dict({"type": "path", "max_depth": max_depth})
 
     def timed(integrator: Any) -> Any:

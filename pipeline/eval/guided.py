@@ -26,23 +26,40 @@ guided vertex and ``p_bsdf`` elsewhere. Deeper vertices are ordinary path tracin
 roulette, ``max_depth`` (-1: infinite; 1: emitters seen directly only) and ``rr_depth`` follow
 Mitsuba's ``path`` exactly. Without a guide, or with alpha = 0, this is ``path`` in expectation.
 
+The guide is any object with the ``DirectionGuide`` protocol below (per-pixel leaf guides,
+``PixelGuide``; the SD-tree's spatial guide, ``pipeline.eval.sdtree``): ``at(si, pixel)`` gives a
+per-lane context, ``alpha``, ``sample`` and ``pdf`` (solid angle, world directions) use it. The
+selection probability ``alpha`` is per lane: 0 switches the guide off there.
+
+With ``record = True`` the integrator keeps, per camera path, what an online guide learns from
+(``self.records`` after ``sample``): the first non-specular vertex, the direction sampled there,
+its mixture pdf and the radiance estimate arriving along it,
+``L_in = (L_end - L_vertex) / (beta * weight)`` (the MIS-weighted emitter hit and everything
+beyond; NEE at the vertex itself is not part of it, so what NEE samples well counts only through
+its MIS weight).
+
+Cost: the first bounce is peeled off the loop and carries the guide's work; the loop body
+carries it too only when the scene has delta-only BSDFs (a chain can put the first non-specular
+vertex deeper). Otherwise the loop is Mitsuba's ``path`` body, and guiding costs only at the first
+bounce (``bench guided``).
+
 The pixel index of each camera sample is taken from ``sample_rays``: this class overrides it,
 computes ``row = y * width + x`` from the discrete film position of each sample (clamped to the
 film) and keeps it for the following ``sample()`` call of the same ``render()``.
 
 Usage (after ``init_mitsuba``)::
 
-    from pipeline.eval.guided import Guide, register
+    from pipeline.eval.guided import PixelGuide, register
     register()                       # also done on import when a variant is already set
     integrator = mi.load_dict({"type": "guided", "max_depth": 5})
-    integrator.set_guide(Guide.from_numpy(dist, normals, alpha, width, height))
+    integrator.set_guide(PixelGuide.from_numpy(dist, normals, alpha, width, height))
     image = mi.render(scene, integrator=integrator, spp=64)
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import drjit as dr
 import mitsuba as mi
@@ -62,8 +79,27 @@ def _mis_weight(pdf_a: Any, pdf_b: Any) -> Any:
     return dr.select(dr.isfinite(w), w, 0.0)
 
 
+class DirectionGuide(Protocol):
+    """What the integrator needs of a guide (all methods trace inside the symbolic loop)."""
+
+    per_pixel: bool
+    """True: ``at`` needs the film pixel of each lane (and width/height must match the film)."""
+
+    def at(self, si: Any, pixel: Any, active: Any) -> Any:
+        """Per-lane context at the guided vertex (e.g. pixel and frame, or a spatial leaf)."""
+
+    def alpha_at(self, ctx: Any, active: Any) -> Any:
+        """Guide selection probability in [0, 1) per lane."""
+
+    def sample(self, ctx: Any, s1: Any, s2: Any, active: Any) -> Any:
+        """A world direction from one uniform Float and one uniform Point2f."""
+
+    def pdf(self, ctx: Any, d: Any, active: Any) -> Any:
+        """Solid-angle density at world direction ``d`` (exactly what ``sample`` realizes)."""
+
+
 @dataclass
-class Guide:
+class PixelGuide:
     """Per-pixel guide of a film: leaf distributions, tile-frame normals and selection alpha."""
 
     dist: LeafDistributionDr
@@ -74,10 +110,31 @@ class Guide:
     """mi.Float of width * height guide selection probabilities in [0, 1)."""
     width: int
     height: int
+    per_pixel = True
+
+    def at(self, si: Any, pixel: Any, active: Any) -> Any:
+        return pixel, mi.Frame3f(dr.gather(mi.Vector3f, self.normals, pixel, active))
+
+    def alpha_at(self, ctx: Any, active: Any) -> Any:
+        return dr.gather(mi.Float, self.alpha, ctx[0], active)
+
+    def sample(self, ctx: Any, s_leaf: Any, s_uv: Any, active: Any) -> Any:
+        pixel, frame = ctx
+        uv, _ = self.dist.sample(pixel, s_leaf, s_uv, active)
+        x, y, z = square_to_local(uv.x, uv.y)
+        return frame.to_world(mi.Vector3f(x, y, z))
+
+    def pdf(self, ctx: Any, d: Any, active: Any) -> Any:
+        pixel, frame = ctx
+        local = frame.to_local(d)
+        u, v, valid = local_to_square(local.x, local.y, local.z)
+        active = active & valid
+        p_sq = self.dist.pdf(pixel, mi.Point2f(u, v), active)
+        return dr.select(active, p_sq * dr.maximum(local.z, 0.0) * INV_PI, 0.0)
 
     @classmethod
     def from_numpy(cls, dist: LeafDistribution | LeafDistributionDr, normals: np.ndarray,
-                   alpha: np.ndarray | float, width: int, height: int) -> Guide:
+                   alpha: np.ndarray | float, width: int, height: int) -> PixelGuide:
         """Build from numpy: ``normals`` (P, 3) or (3,), ``alpha`` (P,) or a scalar.
 
         Normals are normalized; alpha is clipped to [0, 1] (NaN -> 0). alpha = 1 is unbiased only
@@ -109,13 +166,19 @@ def _integrator_class() -> type:
 
         def __init__(self, props: Any) -> None:
             super().__init__(props)
-            self._guide: Guide | None = None
+            self._guide: DirectionGuide | None = None
             self._pixel: Any = None
             self._nee_uses_mixture = True  # False: a deliberately biased variant (tests only)
+            self.record = False
+            self.records: dict[str, Any] | None = None
 
-        def set_guide(self, guide: Guide | None) -> None:
+        def set_guide(self, guide: DirectionGuide | None) -> None:
             """Use ``guide`` in the following renders (None: plain path tracing)."""
             self._guide = guide
+
+        def set_pixels(self, pixel: Any) -> None:
+            """Film pixel per lane for a ``sample`` call made outside ``render`` (training)."""
+            self._pixel = pixel
 
         def to_string(self) -> str:
             return (f"GuidedIntegrator[max_depth = {self.max_depth}, rr_depth = {self.rr_depth}, "
@@ -125,7 +188,7 @@ def _integrator_class() -> type:
             ray, weight, pos = super().sample_rays(scene, sensor, sampler)
             self._pixel = None
             g = self._guide
-            if g is not None:
+            if g is not None and g.per_pixel:
                 w, h = (int(v) for v in sensor.film().size())
                 if (w, h) != (g.width, g.height):
                     raise ValueError(f"guide is {g.width} x {g.height}, film is {w} x {h}")
@@ -134,120 +197,174 @@ def _integrator_class() -> type:
                 self._pixel = y * w + x
             return ray, weight, pos
 
-        def _guide_pdf(self, dist: Any, pixel: Any, frame: Any, d: Any, active: Any) -> Any:
-            """Solid-angle density of the guide at world direction ``d``."""
-            local = frame.to_local(d)
-            u, v, valid = local_to_square(local.x, local.y, local.z)
-            active = active & valid
-            p_sq = dist.pdf(pixel, mi.Point2f(u, v), active)
-            return dr.select(active, p_sq * dr.maximum(local.z, 0.0) * INV_PI, 0.0)
+        def _chains_possible(self, scene: Any) -> bool:
+            """True if some BSDF of the scene is delta-only (mirrors, smooth glass): then the
+            first non-specular vertex can lie deeper than the first hit."""
+            for shape in scene.shapes():
+                flags = int(shape.bsdf().flags())
+                if (flags & int(mi.BSDFFlags.Delta)) and not (flags & int(mi.BSDFFlags.Smooth)):
+                    return True
+            return False
 
-        @dr.syntax
         def sample(self, mode: Any, scene: Any, sampler: Any, ray: Any, δL: Any, state_in: Any,
                    active: Any, **kwargs: Any) -> Any:
             if mode != dr.ADMode.Primal:
                 raise NotImplementedError("the guided integrator renders primal images only")
             g = self._guide
             pixel = self._pixel
-            guided = g is not None and pixel is not None and dr.width(pixel) == dr.width(ray.o)
-            ctx = mi.BSDFContext()
-            dist, alpha_px, frame = None, mi.Float(0.0), mi.Frame3f(mi.Vector3f(0, 0, 1))
-            if guided:
-                dist = g.dist
-                alpha_px = dr.gather(mi.Float, g.alpha, pixel)
-                frame = mi.Frame3f(dr.gather(mi.Vector3f, g.normals, pixel))
+            guided = g is not None
+            if guided and g.per_pixel:
+                guided = pixel is not None and dr.width(pixel) == dr.width(ray.o)
+            if pixel is None or dr.width(pixel) != dr.width(ray.o):
+                pixel = mi.UInt32(0)
+            record = bool(self.record)
+            # The guided vertex is the first hit unless a delta chain comes first: the first
+            # bounce is peeled off the loop, and the loop body carries the guide's work only if
+            # the scene has delta-only BSDFs (otherwise it is Mitsuba's path, at its cost).
+            deeper = (guided or record) and self._chains_possible(scene)
 
-            ray = mi.Ray3f(ray)
-            depth = mi.UInt32(0)
-            L = mi.Spectrum(0.0)
-            beta = mi.Spectrum(1.0)
-            eta = mi.Float(1.0)
-            active = mi.Bool(active)
-            valid_ray = mi.Bool(False)
-            on_chain = mi.Bool(True)  # only delta vertices so far
-            prev_si = dr.zeros(mi.SurfaceInteraction3f)
-            prev_pdf = mi.Float(1.0)
-            prev_delta = mi.Bool(True)
+            state = (
+                mi.Ray3f(ray),
+                mi.UInt32(0),                              # depth
+                mi.Spectrum(0.0),                          # L
+                mi.Spectrum(1.0),                          # beta
+                mi.Float(1.0),                             # eta
+                mi.Bool(active),                           # active
+                mi.Bool(False),                            # valid_ray
+                mi.Bool(True),                             # on_chain: only delta vertices so far
+                dr.zeros(mi.SurfaceInteraction3f),         # prev_si
+                mi.Float(1.0),                             # prev_pdf
+                mi.Bool(True),                             # prev_delta
+                # What an online guide learns from (record = True): see the module docstring.
+                mi.Point3f(0.0), mi.Vector3f(0.0), mi.Float(0.0), mi.Spectrum(0.0),
+                mi.Spectrum(0.0), mi.Bool(False),
+            )
+            state = self._bounce(scene, sampler, pixel, guided, record, *state)
 
-            while dr.hint(active, max_iterations=self.max_depth, label="guided"):
-                si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All,
-                                         coherent=(depth == 0), active=active)
+            def body(smp: Any, *s: Any) -> tuple:
+                return (smp, *self._bounce(scene, smp, pixel, guided and deeper,
+                                           record and deeper, *s))
 
-                # ---- emitter hit by the previous sampled direction (MIS with NEE) ----
-                ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
-                em_pdf = scene.pdf_emitter_direction(prev_si, ds, active & ~prev_delta)
-                mis = _mis_weight(prev_pdf, em_pdf)
-                L += beta * mis * ds.emitter.eval(si, active & (prev_pdf > 0))
-
-                active_next = active & (depth + 1 < self.max_depth) & si.is_valid()
-                bsdf = si.bsdf(ray)
-                smooth = mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-                g_here = mi.Bool(False)
-                if guided:
-                    no_emitter = si.emitter(scene) == None  # noqa: E711
-                    g_here = on_chain & active_next & smooth & no_emitter
-                on_chain &= ~smooth
-                a_here = dr.select(g_here, alpha_px, 0.0)
-
-                # ---- next-event estimation ----
-                active_em = active_next & smooth
-                ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), True,
-                                                               active_em)
-                active_em &= ds.pdf != 0.0
-                f_em, p_em = bsdf.eval_pdf(ctx, si, si.to_local(ds.d), active_em)
-                if guided and self._nee_uses_mixture:
-                    pg_em = self._guide_pdf(dist, pixel, frame, ds.d, g_here & active_em)
-                    p_em = dr.select(g_here, a_here * pg_em + (1.0 - a_here) * p_em, p_em)
-                mis_em = dr.select(ds.delta, 1.0, _mis_weight(ds.pdf, p_em))
-                L += dr.select(active_em, beta * mis_em * f_em * em_weight, 0.0)
-
-                # ---- direction sampling: BSDF, or the guide/BSDF mixture ----
-                s_sel = sampler.next_1d()
-                bs, bsdf_weight = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(),
-                                              active_next)
-                wo = si.to_world(bs.wo)
-                next_pdf = mi.Float(bs.pdf)
-                next_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
-                next_eta = mi.Float(bs.eta)
-                if guided:
-                    pick = g_here & (s_sel < a_here)
-                    s_leaf = sampler.next_1d()
-                    s_uv = sampler.next_2d()
-                    uv, _ = dist.sample(pixel, s_leaf, s_uv, pick)
-                    x, y, z = square_to_local(uv.x, uv.y)
-                    wo = dr.select(pick, frame.to_world(mi.Vector3f(x, y, z)), wo)
-                    next_delta &= ~pick
-                    mixed = g_here & ~next_delta
-                    f_mix, pb_mix = bsdf.eval_pdf(ctx, si, si.to_local(wo), mixed)
-                    pg_mix = self._guide_pdf(dist, pixel, frame, wo, mixed)
-                    p_mix = a_here * pg_mix + (1.0 - a_here) * pb_mix
-                    w_mix = dr.select(p_mix > 0.0, f_mix / p_mix, 0.0)
-                    inv_b = dr.select(a_here < 1.0, dr.rcp(1.0 - a_here), 0.0)
-                    bsdf_weight = dr.select(mixed, w_mix,
-                                            dr.select(g_here, bsdf_weight * inv_b, bsdf_weight))
-                    next_pdf = dr.select(mixed, p_mix,
-                                         dr.select(g_here, (1.0 - a_here) * bs.pdf, next_pdf))
-                    next_eta = dr.select(pick, 1.0, next_eta)
-
-                ray = si.spawn_ray(wo)
-                beta *= bsdf_weight
-                eta *= next_eta
-                valid_ray |= active & si.is_valid() & ~mi.has_flag(bs.sampled_type,
-                                                                   mi.BSDFFlags.Null)
-                prev_si = si
-                prev_pdf = next_pdf
-                prev_delta = next_delta
-
-                # ---- stopping criterion (as Mitsuba's path) ----
-                depth[si.is_valid()] += 1
-                beta_max = dr.max(mi.unpolarized_spectrum(beta))
-                rr_prob = dr.minimum(beta_max * dr.square(eta), 0.95)
-                rr_active = depth >= self.rr_depth
-                rr_continue = sampler.next_1d() < rr_prob
-                beta[rr_active] *= dr.rcp(rr_prob)
-                active = active_next & (~rr_active | rr_continue) & (beta_max != 0.0)
-
+            # The sampler is loop state: its counter must advance from one bounce to the next.
+            sampler, *state = dr.while_loop(
+                state=(sampler, *state),
+                cond=lambda smp, *s: s[5],
+                body=body,
+                labels=("sampler", "ray", "depth", "L", "beta", "eta", "active", "valid_ray",
+                        "on_chain", "prev_si", "prev_pdf", "prev_delta", "rec_p", "rec_wo",
+                        "rec_pdf",
+                        "rec_L", "rec_beta", "rec_valid"),
+                label="guided",
+                max_iterations=self.max_depth,
+            )
+            L, valid_ray = state[2], state[6]
+            rec_L, rec_beta, rec_valid = state[14], state[15], state[16]
+            self.records = None
+            if record:
+                ok = rec_valid & (dr.max(rec_beta) > 0.0)
+                li = dr.select(ok, (L - rec_L) / dr.select(rec_beta > 0.0, rec_beta, 1.0), 0.0)
+                self.records = {"p": state[11], "wo": state[12], "pdf": state[13], "li": li,
+                                "valid": ok}
             return L, valid_ray, [], L
+
+        def _bounce(self, scene: Any, sampler: Any, pixel: Any, guided: bool, record: bool,
+                    ray: Any, depth: Any, L: Any, beta: Any, eta: Any, active: Any,
+                    valid_ray: Any, on_chain: Any, prev_si: Any, prev_pdf: Any,
+                    prev_delta: Any, rec_p: Any, rec_wo: Any, rec_pdf: Any, rec_L: Any,
+                    rec_beta: Any, rec_valid: Any) -> tuple:
+            """One vertex of the path (the body of Mitsuba's ``path`` loop, plus the guide)."""
+            g = self._guide
+            ctx = mi.BSDFContext()
+            si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All,
+                                     coherent=(depth == 0), active=active)
+
+            # ---- emitter hit by the previous sampled direction (MIS with NEE) ----
+            ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
+            em_pdf = scene.pdf_emitter_direction(prev_si, ds, active & ~prev_delta)
+            mis = _mis_weight(prev_pdf, em_pdf)
+            L = L + beta * mis * ds.emitter.eval(si, active & (prev_pdf > 0))
+
+            active_next = active & (depth + 1 < self.max_depth) & si.is_valid()
+            bsdf = si.bsdf(ray)
+            smooth = mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+            first = mi.Bool(False)
+            if guided or record:
+                no_emitter = si.emitter(scene) == None  # noqa: E711
+                first = on_chain & active_next & smooth & no_emitter
+            on_chain = on_chain & ~smooth
+            g_here = mi.Bool(False)
+            a_here = mi.Float(0.0)
+            gctx = None
+            if guided:
+                gctx = g.at(si, pixel, first)
+                a_here = dr.select(first, g.alpha_at(gctx, first), 0.0)
+                g_here = first & (a_here > 0.0)
+
+            # ---- next-event estimation ----
+            active_em = active_next & smooth
+            ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), True,
+                                                           active_em)
+            active_em &= ds.pdf != 0.0
+            f_em, p_em = bsdf.eval_pdf(ctx, si, si.to_local(ds.d), active_em)
+            if guided and self._nee_uses_mixture:
+                pg_em = g.pdf(gctx, ds.d, g_here & active_em)
+                p_em = dr.select(g_here, a_here * pg_em + (1.0 - a_here) * p_em, p_em)
+            mis_em = dr.select(ds.delta, 1.0, _mis_weight(ds.pdf, p_em))
+            L = L + dr.select(active_em, beta * mis_em * f_em * em_weight, 0.0)
+
+            # ---- direction sampling: BSDF, or the guide/BSDF mixture ----
+            s_sel = sampler.next_1d()
+            bs, bsdf_weight = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(),
+                                          active_next)
+            wo = si.to_world(bs.wo)
+            next_pdf = mi.Float(bs.pdf)
+            next_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+            next_eta = mi.Float(bs.eta)
+            if guided:
+                pick = g_here & (s_sel < a_here)
+                s_leaf = sampler.next_1d()
+                s_uv = sampler.next_2d()
+                wo = dr.select(pick, g.sample(gctx, s_leaf, s_uv, pick), wo)
+                next_delta &= ~pick
+                mixed = g_here & ~next_delta
+                f_mix, pb_mix = bsdf.eval_pdf(ctx, si, si.to_local(wo), mixed)
+                pg_mix = g.pdf(gctx, wo, mixed)
+                p_mix = a_here * pg_mix + (1.0 - a_here) * pb_mix
+                w_mix = dr.select(p_mix > 0.0, f_mix / p_mix, 0.0)
+                inv_b = dr.select(a_here < 1.0, dr.rcp(1.0 - a_here), 0.0)
+                bsdf_weight = dr.select(mixed, w_mix,
+                                        dr.select(g_here, bsdf_weight * inv_b, bsdf_weight))
+                next_pdf = dr.select(mixed, p_mix,
+                                     dr.select(g_here, (1.0 - a_here) * bs.pdf, next_pdf))
+                next_eta = dr.select(pick, 1.0, next_eta)
+
+            if record:
+                rec_p = dr.select(first, si.p, rec_p)
+                rec_wo = dr.select(first, wo, rec_wo)
+                rec_pdf = dr.select(first & ~next_delta, next_pdf, rec_pdf)
+                rec_L = dr.select(first, L, rec_L)
+                rec_beta = dr.select(first, beta * bsdf_weight, rec_beta)
+                rec_valid = rec_valid | (first & ~next_delta)
+
+            ray = si.spawn_ray(wo)
+            beta = beta * bsdf_weight
+            eta = eta * next_eta
+            valid_ray = valid_ray | (active & si.is_valid()
+                                     & ~mi.has_flag(bs.sampled_type, mi.BSDFFlags.Null))
+            prev_si = si
+            prev_pdf = next_pdf
+            prev_delta = next_delta
+
+            # ---- stopping criterion (as Mitsuba's path) ----
+            depth = dr.select(si.is_valid(), depth + 1, depth)
+            beta_max = dr.max(mi.unpolarized_spectrum(beta))
+            rr_prob = dr.minimum(beta_max * dr.square(eta), 0.95)
+            rr_active = depth >= self.rr_depth
+            rr_continue = sampler.next_1d() < rr_prob
+            beta = dr.select(rr_active, beta * dr.rcp(rr_prob), beta)
+            active = active_next & (~rr_active | rr_continue) & (beta_max != 0.0)
+            return (ray, depth, L, beta, eta, active, valid_ray, on_chain, prev_si, prev_pdf,
+                    prev_delta, rec_p, rec_wo, rec_pdf, rec_L, rec_beta, rec_valid)
 
     return GuidedIntegrator
 

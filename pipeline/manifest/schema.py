@@ -295,6 +295,44 @@ class NetworksConfig(Section):
     q: QNetworkConfig = Field(default_factory=QNetworkConfig, description="The Q-network.")
 
 
+class EvalConfig(Section):
+    scenes: list[str] = Field(
+        [], description="Test scenes: a scenegen task id (e.g. 'slit-room.v000', rendered by "
+        "this run's scenegen stage), the built-in 'cornell-box', or a scene file (Mitsuba 3 XML, "
+        "legacy 0.6 XML, USD) relative to the manifest.")
+    width: int = Field(96, ge=4, le=4096, description="Evaluation image width (pixels); the "
+                       "height keeps the scene's aspect.")
+    max_depth: int | None = Field(None, ge=2, le=64, description="Path depth of every method "
+                                  "and the reference (None: render.max_depth).")
+    reference_spp: int = Field(4096, ge=16, description="Reference path tracing spp (16 "
+                               "rounds), cached by scene, resolution, spp and depth.")
+    budgets: list[float] = Field([10.0, 30.0, 60.0], min_length=1,
+                                 description="Time budgets in seconds (error against time).")
+    methods: list[str] = Field(
+        ["pt", "sdtree", "oracle-d1", "oracle-d2", "oracle-d3", "samples"], min_length=1,
+        description="Methods (pipeline.eval.methods): pt, sdtree, oracle-d1..3, samples.")
+    oracle_spl: int = Field(2, ge=1, le=64, description="Oracle pilot samples per depth-3 leaf.")
+    samples_depth: int = Field(2, ge=1, le=3, description="'samples': uniform partition depth.")
+    samples_spl: int = Field(2, ge=1, le=64, description="'samples': samples per block.")
+    alpha_max: float = Field(0.8, ge=0, lt=1, description="Largest guide selection probability.")
+
+    @field_validator("budgets")
+    @classmethod
+    def _positive(cls, v: list[float]) -> list[float]:
+        if any(not (b > 0) for b in v):
+            raise ValueError(f"budgets must be positive seconds, got {v}")
+        return v
+
+    @field_validator("methods")
+    @classmethod
+    def _known(cls, v: list[str]) -> list[str]:
+        known = {"pt", "sdtree", "oracle-d1", "oracle-d2", "oracle-d3", "samples"}
+        bad = [m for m in v if m not in known]
+        if bad or len(set(v)) != len(v):
+            raise ValueError(f"unknown or repeated methods {bad or v} (known: {sorted(known)})")
+        return v
+
+
 class Manifest(Section):
     name: str = Field(
         ...,
@@ -318,6 +356,8 @@ class Manifest(Section):
     networks: NetworksConfig = Field(
         default_factory=NetworksConfig, description="Network sizes and optimizer settings."
     )
+    eval: EvalConfig = Field(default_factory=EvalConfig, description="Test scenes, budgets "
+                             "and methods of the evaluation.")
     _source_dir: Path | None = PrivateAttr(default=None)
     """The manifest file's folder (set by load_manifest): relative paths resolve against it."""
 

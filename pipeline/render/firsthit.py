@@ -40,22 +40,32 @@ def _np3(v: Any) -> np.ndarray:
     return np.stack([np.asarray(v[k]) for k in range(3)], axis=-1).astype(np.float32)
 
 
-def first_hits(mi: Any, scene: Any, film_xy: np.ndarray, seed: int, max_chain: int = 8,
-               albedo_samples: int = 4) -> FirstHits:
-    """Trace camera rays through film positions ``film_xy`` (N, 2) in pixels (x right, y down).
+@dataclass
+class FirstVertexDr:
+    """Dr.Jit form of the first non-specular vertex (``first_vertex``), one lane per ray."""
 
-    ``seed`` seeds the sampler of the delta-lobe choices and of the albedo estimate.
-    """
+    si: Any
+    """mi.SurfaceInteraction3f at the vertex (zeros where not ``found``); ``si.wi`` is local."""
+    throughput: Any
+    """mi.Spectrum of the delta chain before the vertex."""
+    found: Any
+    """mi.Bool: a non-specular vertex was found."""
+    depth: Any
+    """mi.Float path length from the camera."""
+    emitted: Any
+    """mi.Spectrum reaching the camera directly along the chain."""
+
+
+def first_vertex(mi: Any, scene: Any, film_uv: Any, sampler: Any,
+                 max_chain: int = 8) -> FirstVertexDr:
+    """Trace camera rays through film positions ``film_uv`` (mi.Point2f in [0, 1]^2) to their
+    first non-specular vertex, in Dr.Jit (nothing is evaluated). ``sampler`` must be seeded for
+    the width of ``film_uv``; it draws the delta-lobe choices."""
     import drjit as dr
 
     sensor = scene.sensors()[0]
-    width, height = (int(x) for x in sensor.film().size())
-    n = len(film_xy)
-    sampler = mi.load_dict({"type": "independent"})
-    sampler.seed(int(seed), n)
-    xy = np.ascontiguousarray(np.asarray(film_xy, dtype=np.float32).T)
-    uv = mi.Point2f(mi.Float(xy[0] / width), mi.Float(xy[1] / height))
-    ray, _ = sensor.sample_ray(0.0, 0.5, uv, mi.Point2f(0.5, 0.5))
+    n = dr.width(film_uv)
+    ray, _ = sensor.sample_ray(0.0, 0.5, film_uv, mi.Point2f(0.5, 0.5))
     ray = mi.Ray3f(ray)
     throughput = mi.Spectrum(1.0)
     emitted = mi.Spectrum(0.0)
@@ -83,6 +93,28 @@ def first_hits(mi: Any, scene: Any, film_xy: np.ndarray, seed: int, max_chain: i
         throughput *= dr.select(go_on, w, 1.0)
         ray = dr.select(go_on, si.spawn_ray(si.to_world(bs.wo)), ray)
         active = go_on & dr.any(throughput != 0)
+    return FirstVertexDr(si_found, throughput, found, depth, emitted)
+
+
+def first_hits(mi: Any, scene: Any, film_xy: np.ndarray, seed: int, max_chain: int = 8,
+               albedo_samples: int = 4) -> FirstHits:
+    """Trace camera rays through film positions ``film_xy`` (N, 2) in pixels (x right, y down).
+
+    ``seed`` seeds the sampler of the delta-lobe choices and of the albedo estimate.
+    """
+    import drjit as dr
+
+    sensor = scene.sensors()[0]
+    width, height = (int(x) for x in sensor.film().size())
+    n = len(film_xy)
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(int(seed), n)
+    xy = np.ascontiguousarray(np.asarray(film_xy, dtype=np.float32).T)
+    uv = mi.Point2f(mi.Float(xy[0] / width), mi.Float(xy[1] / height))
+    fv = first_vertex(mi, scene, uv, sampler, max_chain)
+    si_found, throughput, found, depth, emitted = (fv.si, fv.throughput, fv.found, fv.depth,
+                                                   fv.emitted)
+    ctx = mi.BSDFContext()
     # Albedo at the vertex: mean BSDF sampling weight (f cos / pdf), which is exact in
     # expectation for any BSDF (eval_diffuse_reflectance is not an albedo for glossy ones).
     bsdf = si_found.bsdf()

@@ -91,6 +91,8 @@ class Stage(abc.ABC):
     """Bump to invalidate outputs; None: a hash of the stage's source (see ``version``)."""
     code_packages: ClassVar[tuple[str, ...]] = ()
     """Shared packages whose source also decides the outputs (e.g. ``"pipeline.scenes"``)."""
+    exclusive: ClassVar[bool] = False
+    """True: tasks are timed (benchmarks): one at a time, in this process, with every core."""
 
     @classmethod
     def version(cls) -> str:

@@ -71,7 +71,7 @@ def _bad_guide(guided, seed: int):
     h = Hierarchy.random(rng, max_depth=3, refinements=30)
     values = rng.exponential(size=(RES * RES, h.n_leaves)) * (rng.random(h.n_leaves) < 0.5)
     alpha = np.full(RES * RES, 0.5)
-    return guided.Guide.from_numpy(LeafDistribution(h, values), [0.6, -0.3, 0.74], alpha,
+    return guided.PixelGuide.from_numpy(LeafDistribution(h, values), [0.6, -0.3, 0.74], alpha,
                                    RES, RES)
 
 
@@ -96,7 +96,7 @@ def _good_guide(mi, guided, scene):
     to_light = LIGHT - hits.position
     to_light /= np.maximum(np.linalg.norm(to_light, axis=1, keepdims=True), 1e-9)
     values = np.maximum(np.einsum("pkc,pc->pk", w, to_light), 0.0) ** 16
-    return guided.Guide.from_numpy(LeafDistribution(h, values), normals, 0.5, RES, RES)
+    return guided.PixelGuide.from_numpy(LeafDistribution(h, values), normals, 0.5, RES, RES)
 
 
 def test_load_dict_and_properties(mi, guided):
@@ -106,7 +106,7 @@ def test_load_dict_and_properties(mi, guided):
     scene = _scene(mi, "cornell")
     with pytest.raises(ValueError, match="film"):
         h = Hierarchy.uniform(1)
-        integrator.set_guide(guided.Guide.from_numpy(
+        integrator.set_guide(guided.PixelGuide.from_numpy(
             LeafDistribution(h, np.ones((4, h.n_leaves))), [0, 0, 1], 0.5, 2, 2))
         integrator.render(scene, spp=1)
 
@@ -159,7 +159,7 @@ def test_degenerate_guides_finite_and_unbiased(mi, guided):
     integrator = mi.load_dict({"type": "guided", "max_depth": DEPTH})
     zs = []
     for i, (values, floor) in enumerate(cases):
-        guide = guided.Guide.from_numpy(LeafDistribution(h, values, floor=floor),
+        guide = guided.PixelGuide.from_numpy(LeafDistribution(h, values, floor=floor),
                                         [0.0, 1.0, 0.0], 0.5, RES, RES)
         integrator.set_guide(guide)
         imgs = _renders(mi, scene, integrator, 5000 + 100 * i)

@@ -1,0 +1,300 @@
+"""Pilot fields at the first vertex of every pixel: the guide target and the selection probability.
+
+For each pixel, at the first non-specular vertex of its pixel-centre camera ray (delta chains
+followed, ``render.firsthit``), directions are traced on a uniform partition of the pixel's
+square (DESIGN.md sections 2-3; frame = the shading normal facing the camera), ``spl`` stratified
+samples per finest leaf. Each sample gives, along its direction ``w``:
+
+    L      incident radiance, Mitsuba's path integrator at max_depth - 1 (as the GT field)
+    L_dir  the emitted radiance of what ``w`` hits first (area light or environment)
+    T(w) = lum(L - L_dir) + lum(L_dir) * w_b(w),   w_b = p_bsdf^2 / (p_bsdf^2 + p_light^2)
+
+``T`` is the guide target (DESIGN.md section 7, "guide what NEE does not sample well"): light
+that NEE samples well (a small, visible emitter: large ``p_light``) carries the MIS weight that
+BSDF sampling gets for it in the path tracer, which is close to 0, so the guide spends no samples
+there; indirect light, and emitters that NEE samples badly (large ones seen at grazing angles,
+environment light far from its importance), stay. A leaf's value is the mean of ``T`` over its
+samples; coarser uniform partitions average the finer leaves (the same samples, stratified).
+
+**Selection probability, per pixel (DESIGN.md section 7).** With ``g = lum(f cos) T``, the
+second moment of the direction-sampling estimator with mixture ``alpha`` is
+
+    M2(alpha) = int g^2 / (alpha p_guide + (1 - alpha) p_bsdf) dw  +  D / (1 - alpha)
+
+(``D``: the second moment of the BSDF's delta lobes, which only BSDF sampling produces). It is
+estimated from the ``N_u`` uniform pilot directions (density ``q = cos / pi``) together with
+``N_b`` BSDF-sampled ones, combined by the balance heuristic (each sample weighs
+``g^2 / (p_mix (N_u q + N_b p_bsdf))``): the uniform pilot alone misses a glossy lobe and would
+judge a polished floor by the lobe's tails. ``alpha`` is the minimizer over a grid in
+[0, alpha_max]. Glossy lobes (``p_bsdf`` already
+proportional to ``g``), light that NEE handles (``T`` small) and pixels with nothing to gain all
+give ``alpha = 0``: the guide gets out of the way. The estimate is optimistic when the guide was
+built from the same few samples (``samples`` at 1 sample per block); ``alpha_max`` bounds it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pipeline.directions.blocks import blocks_per_axis
+from pipeline.directions.guiding import DEFAULT_FLOOR, LeafDistribution, leaf_probabilities
+from pipeline.directions.hierarchy import Hierarchy
+from pipeline.directions.square import local_to_square, square_to_local
+from pipeline.render.firsthit import first_vertex
+from pipeline.render.tracer import IncidentRadianceTracer
+from pipeline.seeds import uint32_seed
+
+LUMINANCE = (0.2126, 0.7152, 0.0722)
+ALPHA_GRID = np.round(np.arange(0.0, 0.951, 0.05), 2)
+
+
+@dataclass
+class PilotGuide:
+    """A uniform-partition guide for every pixel of a film, with its per-pixel alpha."""
+
+    depth: int
+    hierarchy: Hierarchy
+    values: np.ndarray
+    """(P, leaves) leaf values (guide target means), hierarchy leaf order; 0 where invalid."""
+    alpha: np.ndarray
+    """(P,) float32 selection probabilities."""
+    normals: np.ndarray
+    """(P, 3) float32 frame normals (shading normal facing the camera; +z where invalid)."""
+    valid: np.ndarray
+    """(P,) bool: the pixel has a first non-specular vertex."""
+    width: int
+    height: int
+    floor: float = DEFAULT_FLOOR
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    def distribution(self) -> LeafDistribution:
+        return LeafDistribution(self.hierarchy, self.values, self.floor)
+
+    def square_density(self, pixel: int, resolution: int = 64) -> np.ndarray:
+        """(R, R) density over the pixel's square (u rows, v columns), for the report."""
+        dist = LeafDistribution(self.hierarchy, self.values[pixel:pixel + 1], self.floor)
+        c = (np.arange(resolution) + 0.5) / resolution
+        u, v = np.meshgrid(c, c, indexing="ij")
+        return dist.pdf(u.ravel(), v.ravel()).reshape(resolution, resolution)
+
+
+def _grid_to_leaves(h: Hierarchy, grid: np.ndarray) -> np.ndarray:
+    """(C, m, m) block values on a uniform grid -> (C, leaves) in the hierarchy's order."""
+    _, iu, iv = h.leaves
+    return grid[:, iu, iv]
+
+
+def _loo_square_density(vals: np.ndarray, h: Hierarchy, t: np.ndarray, s_iu: np.ndarray,
+                        s_iv: np.ndarray, m: int, per_leaf: int) -> np.ndarray:
+    """Leave-one-out guide density over the square at each pilot sample: (C, S).
+
+    The guide at sample k is rebuilt without sample k (its leaf's mean drops it; a leaf of one
+    sample becomes 0), so the second moment of ``choose_alpha`` is not flattered by a guide
+    fitted to the very samples that judge it.
+    """
+    area = 1.0 / (m * m)
+    grid = np.zeros((vals.shape[0], m, m))
+    _, iu, iv = h.leaves
+    grid[:, iu, iv] = np.maximum(np.nan_to_num(vals, nan=0.0, posinf=0.0, neginf=0.0), 0.0)
+    v_leaf = grid[:, s_iu, s_iv]  # (C, S): the mean of the sample's leaf
+    if per_leaf > 1:
+        v_loo = np.maximum((per_leaf * v_leaf - t) / (per_leaf - 1), 0.0)
+    else:
+        v_loo = np.zeros_like(v_leaf)
+    total = grid.sum(axis=(1, 2))[:, None] * area
+    total_loo = total - area * v_leaf + area * v_loo
+    fl = DEFAULT_FLOOR
+    p_leaf = (area * v_loo + fl * total_loo * area) / np.where(total_loo > 0,
+                                                               (1 + fl) * total_loo, 1.0)
+    return np.where(total_loo > 0, p_leaf, area) / area
+
+
+def choose_alpha(g: np.ndarray, denom: np.ndarray, p_bsdf: np.ndarray, p_guide: np.ndarray,
+                 alpha_max: float, delta: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel argmin of the estimated second moment over ``ALPHA_GRID`` (<= alpha_max).
+
+    Inputs (C, S) over all pilot samples of each pixel (uniform and BSDF-sampled): the integrand
+    ``g``, the balance-heuristic denominator ``denom = N_u q + N_b p_bsdf``, and the BSDF's and
+    the guide's solid-angle densities; ``delta`` (C,) is the second moment of the BSDF's delta
+    lobes (guiding leaves it 1 / (1 - alpha) larger). Returns (alpha (C,), M2(alpha) / M2(0)).
+    """
+    grid = ALPHA_GRID[ALPHA_GRID <= alpha_max + 1e-9]
+    g2 = np.where(denom > 0, g * g / np.where(denom > 0, denom, 1.0), 0.0)
+    d2 = np.zeros(g.shape[0]) if delta is None else np.asarray(delta, np.float64)
+    m2 = np.empty((g.shape[0], len(grid)))
+    for j, a in enumerate(grid):  # a handful of candidates, each vectorized over all samples
+        p = a * p_guide + (1.0 - a) * p_bsdf
+        m2[:, j] = np.where(p > 0, g2 / np.where(p > 0, p, 1.0),
+                            np.where(g2 > 0, np.inf, 0.0)).sum(axis=1) + d2 / (1.0 - a)
+    best = np.argmin(m2, axis=1)  # ties (e.g. nothing to gain): the first, alpha = 0
+    m0 = m2[:, 0]
+    gain = np.where(m0 > 0, m2[np.arange(len(best)), best] / np.where(m0 > 0, m0, 1.0), 1.0)
+    return grid[best].astype(np.float32), gain
+
+
+def _target(mi: Any, scene: Any, tracer: IncidentRadianceTracer, si: Any, nl: Any, w: Any,
+            p_b: Any, active: Any, sampler: Any) -> Any:
+    """The guide target T(w) (luminance) of each lane; see the module docstring."""
+    import drjit as dr
+
+    lum = [float(x) for x in LUMINANCE]
+    radiance = tracer.radiance(si.p, nl, w, active, sampler)
+    si2 = scene.ray_intersect(si.spawn_ray(w), active)
+    emitter = si2.emitter(scene, active)
+    l_dir = dr.select(active & (emitter != None), emitter.eval(si2, active), 0.0)  # noqa: E711
+    ds = mi.DirectionSample3f(scene, si=si2, ref=si)
+    p_light = dr.select(active, scene.pdf_emitter_direction(si, ds, active), 0.0)
+    w_b = dr.square(p_b) / (dr.square(p_b) + dr.square(p_light))
+    w_b = dr.select(dr.isfinite(w_b), w_b, 0.0)
+    w_b = dr.select(dr.isinf(p_b), 1.0, w_b)  # a delta lobe: only BSDF sampling finds the light
+    ind = radiance - l_dir
+    t = (ind[0] * lum[0] + ind[1] * lum[1] + ind[2] * lum[2]) + w_b * (
+        l_dir[0] * lum[0] + l_dir[1] * lum[1] + l_dir[2] * lum[2])
+    return dr.select(active & dr.isfinite(t), dr.maximum(t, 0.0), 0.0)
+
+
+def pilot_guides(mi: Any, scene: Any, depths: list[int], spl: int, max_depth: int, seed: int,
+                 alpha_max: float = 0.8, bsdf_samples: int = 32, rays_per_batch: int = 1 << 20,
+                 max_chain: int = 8) -> dict[int, PilotGuide]:
+    """Guides of uniform depth ``d`` for each ``d`` in ``depths`` from one pilot of ``spl``
+    stratified samples per leaf of the finest depth, plus ``bsdf_samples`` BSDF-sampled
+    directions per pixel (they judge the selection probability only), for every pixel."""
+    import drjit as dr
+
+    t0 = time.perf_counter()
+    sensor = scene.sensors()[0]
+    width, height = (int(x) for x in sensor.film().size())
+    p_total = width * height
+    d_max = max(depths)
+    n = int(blocks_per_axis(d_max))
+    per_pixel = n * n * spl
+    nb = max(1, int(bsdf_samples))
+    chunk = max(1, rays_per_batch // (per_pixel + nb))
+    tracer = IncidentRadianceTracer(scene, max(1, max_depth - 1), rays_per_batch)
+    hier = {d: Hierarchy.uniform(d) for d in depths}
+    values = {d: np.zeros((p_total, hier[d].n_leaves)) for d in depths}
+    alpha = {d: np.zeros(p_total, np.float32) for d in depths}
+    gain = {d: np.ones(p_total) for d in depths}
+    normals = np.tile(np.array([0.0, 0.0, 1.0], np.float32), (p_total, 1))
+    valid = np.zeros(p_total, bool)
+    lum = [float(x) for x in LUMINANCE]
+    ctx = mi.BSDFContext()
+    rays = 0
+    for k, start in enumerate(range(0, p_total, chunk)):
+        c = min(chunk, p_total - start)
+        # ---- the first vertex of each pixel (pixel-centre ray) ----
+        sampler = mi.load_dict({"type": "independent"})
+        sampler.seed(uint32_seed(seed, "pilot-vertex", k), c)
+        pix = np.arange(start, start + c)
+        fuv = mi.Point2f(mi.Float(((pix % width) + 0.5) / width),
+                         mi.Float(((pix // width) + 0.5) / height))
+        fv = first_vertex(mi, scene, fuv, sampler, max_chain)
+        nrm = mi.Vector3f(fv.si.sh_frame.n)
+        nrm = dr.select(dr.dot(nrm, fv.si.to_world(fv.si.wi)) < 0, -nrm, nrm)
+        dr.eval(fv.si, nrm, fv.found)
+        # ---- per-lane pilot directions ----
+        lanes = c * per_pixel
+        idx = dr.arange(mi.UInt32, lanes)
+        lane_pix = idx // per_pixel
+        cell = (idx % per_pixel) // spl
+        si = dr.gather(mi.SurfaceInteraction3f, fv.si, lane_pix)
+        nl = dr.gather(mi.Vector3f, nrm, lane_pix)
+        found = dr.gather(mi.Bool, fv.found, lane_pix)
+        sampler.seed(uint32_seed(seed, "pilot-dirs", k), lanes)
+        xi = sampler.next_2d()
+        u = (mi.Float(cell // n) + xi.x) / n
+        v = (mi.Float(cell % n) + xi.y) / n
+        w = mi.Frame3f(nl).to_world(mi.Vector3f(*square_to_local(u, v)))
+        cos_n = dr.dot(w, nl)
+        active = found & (cos_n > 0)
+        bsdf = si.bsdf()
+        wl = si.to_local(w)
+        f, p_b = bsdf.eval_pdf(ctx, si, wl, active)
+        f_lum = dr.select(active, f[0] * lum[0] + f[1] * lum[1] + f[2] * lum[2], 0.0)
+        t_lum = _target(mi, scene, tracer, si, nl, w, p_b, active, sampler)
+        q = dr.select(active, cos_n / dr.pi, 0.0)
+        dr.eval(t_lum, f_lum, p_b, q, dr.count(active))
+        rays += int(dr.count(active)[0])
+        # ---- BSDF-sampled lanes: what the BSDF lobe sees (a glossy lobe the uniform pilot
+        # misses), for the second moment only ----
+        lanes_b = c * nb
+        pix_b = dr.arange(mi.UInt32, lanes_b) // nb
+        si_b = dr.gather(mi.SurfaceInteraction3f, fv.si, pix_b)
+        nl_b = dr.gather(mi.Vector3f, nrm, pix_b)
+        found_b = dr.gather(mi.Bool, fv.found, pix_b)
+        sampler.seed(uint32_seed(seed, "pilot-bsdf", k), lanes_b)
+        bsdf_b = si_b.bsdf()
+        bs, bw = bsdf_b.sample(ctx, si_b, sampler.next_1d(), sampler.next_2d(), found_b)
+        wb = si_b.to_world(bs.wo)
+        ok_b = found_b & (bs.pdf > 0) & (dr.max(bw) > 0)
+        is_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+        smooth_b = ok_b & ~is_delta
+        fb, pbb = bsdf_b.eval_pdf(ctx, si_b, bs.wo, smooth_b)
+        fb_lum = dr.select(smooth_b, fb[0] * lum[0] + fb[1] * lum[1] + fb[2] * lum[2], 0.0)
+        bw_lum = dr.select(ok_b & is_delta, bw[0] * lum[0] + bw[1] * lum[1] + bw[2] * lum[2],
+                           0.0)
+        tb = _target(mi, scene, tracer, si_b, nl_b, wb, dr.select(is_delta, dr.inf, pbb),
+                     ok_b, sampler)
+        loc_b = mi.Frame3f(nl_b).to_local(wb)
+        ub, vb, above = local_to_square(loc_b.x, loc_b.y, loc_b.z)
+        qb = dr.select(smooth_b & above, loc_b.z / dr.pi, 0.0)
+        dr.eval(fb_lum, bw_lum, tb, pbb, qb, ub, vb, dr.count(ok_b))
+        rays += int(dr.count(ok_b)[0])
+        tb_np = np.asarray(tb, np.float64).reshape(c, nb)
+        gb_np = np.asarray(fb_lum, np.float64).reshape(c, nb) * tb_np
+        delta_np = ((np.asarray(bw_lum, np.float64).reshape(c, nb) * tb_np) ** 2).sum(1) / nb
+        pbb_np = np.asarray(pbb, np.float64).reshape(c, nb)
+        qb_np = np.asarray(qb, np.float64).reshape(c, nb)
+        ub_np = np.asarray(ub, np.float64).reshape(c, nb)
+        vb_np = np.asarray(vb, np.float64).reshape(c, nb)
+        t_np = np.asarray(t_lum, np.float64).reshape(c, n, n, spl)
+        g_np = (np.asarray(f_lum, np.float64) * np.asarray(t_lum, np.float64)).reshape(c, -1)
+        pb_np = np.asarray(p_b, np.float64).reshape(c, -1)
+        q_np = np.asarray(q, np.float64).reshape(c, -1)
+        ok = np.asarray(fv.found).astype(bool)
+        valid[start:start + c] = ok
+        nn = np.stack([np.asarray(nrm[i]) for i in range(3)], -1)
+        normals[start:start + c] = np.where(ok[:, None], nn, normals[start:start + c])
+        leaf_fine = t_np.mean(axis=3)  # (c, n, n)
+        s_cell = (np.arange(per_pixel) // spl)
+        s_iu, s_iv = s_cell // n, s_cell % n
+        for d in depths:
+            m = int(blocks_per_axis(d))
+            f_ = n // m
+            grid = leaf_fine.reshape(c, m, f_, m, f_).mean(axis=(2, 4))
+            vals = _grid_to_leaves(hier[d], grid)
+            vals[~ok] = 0.0
+            values[d][start:start + c] = vals
+            p_sq = _loo_square_density(vals, hier[d], t_np.reshape(c, -1), s_iu // f_,
+                                       s_iv // f_, m, f_ * f_ * spl)
+            probs = leaf_probabilities(vals, np.full(vals.shape[1], 1.0 / (m * m)), DEFAULT_FLOOR)
+            grid_p = np.zeros((c, m, m))
+            _, iu, iv = hier[d].leaves
+            grid_p[:, iu, iv] = probs
+            bu = np.minimum((ub_np * m).astype(np.int64), m - 1)
+            bv = np.minimum((vb_np * m).astype(np.int64), m - 1)
+            pg_b = np.take_along_axis(grid_p.reshape(c, -1), bu * m + bv, axis=1) * (m * m)
+            a, gn = choose_alpha(
+                np.concatenate([g_np, gb_np], 1),
+                np.concatenate([per_pixel * q_np + nb * pb_np, per_pixel * qb_np + nb * pbb_np],
+                               1),
+                np.concatenate([pb_np, pbb_np], 1),
+                np.concatenate([p_sq * q_np, pg_b * qb_np], 1), alpha_max, delta_np)
+            alpha[d][start:start + c] = np.where(ok, a, 0.0)
+            gain[d][start:start + c] = np.where(ok, gn, 1.0)
+    elapsed = time.perf_counter() - t0
+    out = {}
+    for d in depths:
+        a = alpha[d][valid]
+        stats = {"pilot_depth": d_max, "samples_per_leaf": spl, "rays": rays,
+                 "pilot_s": elapsed, "alpha_mean": float(a.mean()) if a.size else 0.0,
+                 "alpha_zero_fraction": float((a == 0).mean()) if a.size else 1.0,
+                 "m2_ratio_median": float(np.median(gain[d][valid])) if a.size else 1.0}
+        out[d] = PilotGuide(d, hier[d], values[d], alpha[d], normals, valid, width, height,
+                            stats=stats)
+    return out

@@ -1,0 +1,56 @@
+"""The reference image: Mitsuba's ``path`` at high spp, in rounds, cached (DESIGN.md section 8).
+
+The cache key is the scene file's bytes (and the files it names, by size and modification time),
+the resolution, spp, max depth, variant and seed; the cached ``.npz`` holds the rounds, so the
+reference's own error (``rmse_estimate``) and the unbiasedness tests come with it. A cache entry
+is written atomically and only once it is complete: an interrupted reference render is redone.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.eval.budget import render_image
+from pipeline.seeds import uint32_seed
+from pipeline.storage.atomic import atomic_write_bytes
+
+
+def reference_key(scene_xml: Path, files: list[Path], resolution: tuple[int, int], spp: int,
+                  max_depth: int, variant: str, seed: int) -> str:
+    h = hashlib.sha256()
+    h.update(Path(scene_xml).read_bytes())
+    for f in sorted(files):
+        st = f.stat()
+        h.update(f"{f.name}:{st.st_size}:{st.st_mtime_ns}".encode())
+    h.update(json.dumps([list(resolution), spp, max_depth, variant, seed]).encode())
+    return h.hexdigest()[:24]
+
+
+def reference_rounds(mi: Any, scene: Any, spp: int, max_depth: int, seed: int,
+                     cache: Path | None, key: str, rounds: int = 16,
+                     on_round: Callable[[int], None] | None = None) -> tuple[np.ndarray, bool]:
+    """(rounds (K, H, W, 3) float32, from_cache). ``spp`` is split into ``rounds`` rounds."""
+    path = Path(cache) / f"{key}.npz" if cache is not None else None
+    if path is not None and path.is_file():
+        with np.load(path) as z:
+            return z["rounds"], True
+    integrator = mi.load_dict({"type": "path", "max_depth": int(max_depth)})
+    per = max(1, int(spp) // rounds)
+    out = []
+    for k in range(rounds):
+        out.append(render_image(mi, scene, integrator, per, uint32_seed(seed, "reference", k)))
+        if on_round is not None:
+            on_round(k + 1)
+    arr = np.stack(out)
+    if path is not None:
+        buf = io.BytesIO()
+        np.savez_compressed(buf, rounds=arr, spp_round=per)
+        atomic_write_bytes(path, buf.getvalue())
+    return arr, False

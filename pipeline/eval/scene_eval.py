@@ -1,0 +1,228 @@
+"""One scene's evaluation: reference, every method at every budget, the report (issue 5).
+
+``evaluate_scene`` is what ``python -m pipeline eval-scene`` and each task of the ``eval`` stage
+run. The scene (Mitsuba 3 XML, legacy 0.6 XML, USD, or ``cornell-box``) is imported into
+``OUT/scene/`` with its film set to the evaluation resolution and a box reconstruction filter
+(each sample lands in its own pixel: the per-pixel guides and the per-pixel statistics of the
+tests mean what they say). The budgets run in turn and, inside each budget, the methods in turn,
+so the machine's load drifts over all methods alike. Every method's final image at the largest
+budget goes into the report, with its unbiasedness test against the reference rounds.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from pipeline.errors import InputError
+from pipeline.eval.methods import METHODS, EvalContext, make_method
+from pipeline.seeds import uint32_seed
+
+
+@dataclass
+class SceneOptions:
+    """Options of one scene's evaluation (defaults sized for a 2-core machine)."""
+
+    width: int = 96
+    """Image width; the height keeps the scene film's aspect ratio unless ``height`` is set."""
+    height: int | None = None
+    max_depth: int = 8
+    """Mitsuba's convention (1: emitters seen directly only)."""
+    reference_spp: int = 4096
+    budgets: tuple[float, ...] = (10.0, 30.0, 60.0)
+    methods: tuple[str, ...] = METHODS
+    seed: int = 0
+    variant: str = "llvm_ad_rgb"
+    oracle_spl: int = 2
+    samples_depth: int = 2
+    samples_spl: int = 2
+    alpha_max: float = 0.8
+    allow_missing_textures: bool = False
+    test_block: int = 8
+    test_alpha: float = 0.01
+    progress: bool = True
+
+
+def check_options(o: SceneOptions) -> None:
+    """One-line errors naming the option (exit code 2 at the command line)."""
+    if o.width < 4 or (o.height is not None and o.height < 4):
+        raise InputError(f"--width/--height: at least 4 pixels, got {o.width} x {o.height}")
+    if o.max_depth < 2 and o.max_depth != -1:
+        raise InputError(f"--max-depth = {o.max_depth}: the guide needs a bounce (>= 2)")
+    if o.reference_spp < 16:
+        raise InputError(f"--reference-spp = {o.reference_spp}: at least 16 (16 rounds)")
+    if not o.budgets or any(not (b > 0 and math.isfinite(b)) for b in o.budgets):
+        raise InputError(f"--budgets = {list(o.budgets)}: positive seconds expected")
+    for m in o.methods:
+        try:
+            make_method(m)
+        except ValueError:
+            raise InputError(f"--methods: unknown method {m!r} (known: {', '.join(METHODS)})"
+                             ) from None
+    if len(set(o.methods)) != len(o.methods):
+        raise InputError(f"--methods: listed twice in {list(o.methods)}")
+
+
+def prepare_scene(spec: str, work: Path, o: SceneOptions) -> tuple[Path | None, list[Path]]:
+    """Import ``spec`` into ``work`` at the evaluation resolution -> (scene.xml, asset files).
+
+    Built-in ``cornell-box``: (None, [])."""
+    from pipeline.render.scenes import BUILTIN
+    from pipeline.scenes.importer import gather_assets, load_scene_desc
+    from pipeline.scenes.mitsuba_xml import write_xml
+    from pipeline.scenes.model import Plugin
+
+    if spec in BUILTIN:
+        return None, []
+    path = Path(spec)
+    if not path.is_file():
+        raise InputError(f"{spec}: no such scene file (or built-in: {', '.join(BUILTIN)})")
+    work.mkdir(parents=True, exist_ok=True)
+    desc, _, _ = load_scene_desc(path, work, o.allow_missing_textures)
+    size = desc.film_size() or (768, 576)
+    height = o.height or max(4, round(o.width * size[1] / size[0]))
+    desc.set_film_size(o.width, height)
+    film = desc.sensor().nested("film") if desc.sensor() is not None else None
+    if film is None:
+        raise InputError(f"{spec}: the scene has no sensor (camera)")
+    for key, v in list(film.props.items()):
+        if isinstance(v, Plugin) and v.tag == "rfilter":
+            del film.props[key]
+    film.children = [c for c in film.children if not (isinstance(c, Plugin)
+                                                      and c.tag == "rfilter")]
+    film.props["rfilter"] = Plugin("rfilter", "box")
+    desc = gather_assets(desc, work)
+    xml = work / "scene.xml"
+    write_xml(desc, xml)
+    return xml, desc.assets()
+
+
+def _choose_pixel(mi: Any, scene: Any, seed: int) -> tuple[int, int]:
+    """The valid pixel nearest the image centre (a first non-specular vertex exists)."""
+    from pipeline.render.firsthit import first_hits
+
+    w, h = (int(x) for x in scene.sensors()[0].film().size())
+    ys, xs = np.mgrid[0:h, 0:w]
+    hits = first_hits(mi, scene, np.stack([xs.ravel() + 0.5, ys.ravel() + 0.5], -1), seed)
+    d = (xs.ravel() - w / 2) ** 2 + (ys.ravel() - h / 2) ** 2
+    d = np.where(hits.valid, d, np.inf)
+    k = int(np.argmin(d))
+    return k % w, k // w
+
+
+def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) -> dict[str, Any]:
+    """Evaluate every method of ``o`` on scene ``spec``; write the report under ``out``."""
+    from pipeline.eval import metrics, report
+    from pipeline.eval.reference import reference_key, reference_rounds
+    from pipeline.render.scenes import load_scene
+    from pipeline.render.variant import init_mitsuba
+
+    check_options(o)
+    out = Path(out)
+    mi = init_mitsuba(o.variant, source="--variant")
+    xml, assets = prepare_scene(spec, out / "scene", o)
+    if xml is None:  # the built-in Cornell box, with the same box filter as imported scenes
+        d = mi.cornell_box()
+        d["sensor"]["film"].update({"width": o.width, "height": o.height or o.width,
+                                    "rfilter": {"type": "box"}})
+        scene = mi.load_dict(d)
+        key_src = (Path(__file__), [])  # built-in: keyed by the name below
+    else:
+        scene = load_scene(str(xml))
+        key_src = (xml, assets)
+    w, h = (int(x) for x in scene.sensors()[0].film().size())
+    key = reference_key(key_src[0], key_src[1], (w, h), o.reference_spp, o.max_depth,
+                        o.variant, o.seed) + ("-" + spec if xml is None else "")
+
+    t0 = time.perf_counter()
+    with tqdm(total=16, desc="reference", unit="round", disable=not o.progress) as bar:
+        ref_rounds, cached = reference_rounds(
+            mi, scene, o.reference_spp, o.max_depth, uint32_seed(o.seed, "reference"), cache, key,
+            on_round=lambda k: bar.update(1))
+        bar.update(16 - bar.n)
+    ref = metrics.Rounds(ref_rounds)
+    ref_mean = ref.mean
+    ref_result = report.ReferenceResult(
+        spp=int(ref_rounds.shape[0] * max(1, o.reference_spp // 16)),
+        rmse_estimate=metrics.rmse_estimate(ref),
+        extra={"rounds": int(ref_rounds.shape[0]), "cached": cached, "cache_key": key,
+               "time_s": time.perf_counter() - t0 if not cached else None})
+
+    pixel = _choose_pixel(mi, scene, o.seed)
+    ec = EvalContext(mi, scene, o.max_depth, o.seed, pixel, oracle_spl=o.oracle_spl,
+                     samples_depth=o.samples_depth, samples_spl=o.samples_spl,
+                     alpha_max=o.alpha_max)
+    methods = [make_method(m) for m in o.methods]
+    results, finals, tests, squares = [], {}, {}, {}
+    budgets = sorted(float(b) for b in o.budgets)
+    if any(m.name.startswith("oracle") for m in methods):
+        with tqdm(total=1, desc="oracle GT (not timed)", disable=not o.progress) as bar:
+            ec.oracle_guides()
+            bar.update(1)
+    for bi, budget in enumerate(budgets):
+        for m in methods:
+            desc = f"{m.name} @ {budget:g}s"
+            with tqdm(desc=desc, unit="round", disable=not o.progress) as bar:
+                run = m.run(ec, budget, uint32_seed(o.seed, "method", m.name, budget),
+                            on_round=lambda k, spp: bar.update(1))
+            img = run.mean
+            err = metrics.rmse(img, ref_mean)
+            results.append(report.MethodResult(
+                m.name, budget, run.time_s, run.spp, err, metrics.rmse_trimmed(img, ref_mean),
+                # The reference's own noise adds about its rmse_estimate to every method's rMSE
+                # (E (x - ref)^2 = var x + var ref): without it, ratios are not squeezed to 1.
+                extra={"rmse_excess": max(err - ref_result.rmse_estimate, 0.0),
+                       "rounds": len(run.rounds), "spp_round": run.spp_round,
+                       "preprocess_s": run.preprocess_s, **run.extra}))
+            if bi == len(budgets) - 1:
+                finals[m.name] = img
+                if len(run.rounds) >= 2:
+                    tests[m.name] = metrics.unbiasedness_test(
+                        metrics.Rounds(np.stack(run.rounds)), ref, o.test_block, o.test_alpha)
+                sq = m.guide_square(ec)
+                if sq is not None:
+                    squares[m.name] = sq
+    rep = report.build_report(
+        spec, ref_result, results, tests, resolution=(w, h), max_depth=o.max_depth, pixel=pixel,
+        extra={"options": {"reference_spp": o.reference_spp, "seed": o.seed,
+                           "variant": o.variant, "oracle_spl": o.oracle_spl,
+                           "samples_depth": o.samples_depth, "samples_spl": o.samples_spl,
+                           "alpha_max": o.alpha_max},
+               "oracle_gt_s": ec.oracle_s})
+    return report.write_report(out, rep, finals, ref_mean, squares, pixel)
+
+
+def parse_budgets(text: str) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise InputError(f"--budgets = {text!r}: expected seconds like 10,30,60") from None
+    return vals
+
+
+def parse_methods(text: str) -> tuple[str, ...]:
+    return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
+def summary_line(rep: dict[str, Any], names: Sequence[str] | None = None) -> str:
+    """'method: rMSE/pt at the largest budget' for a one-line console summary."""
+    methods = rep["methods"]
+    pt = methods.get("pt", [])
+    parts = []
+    for name, entries in methods.items():
+        if names is not None and name not in names:
+            continue
+        last = entries[-1]
+        r = float(last["rmse"])
+        if pt and name != "pt" and float(pt[-1]["rmse"]) > 0:
+            parts.append(f"{name} {r:.3g} ({r / float(pt[-1]['rmse']):.2f}x pt)")
+        else:
+            parts.append(f"{name} {r:.3g}")
+    return "; ".join(parts)

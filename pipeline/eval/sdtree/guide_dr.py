@@ -1,0 +1,139 @@
+"""Dr.Jit lookup, sampling and pdf of an SD-tree guide (Mueller, Gross & Novak 2017), for use
+inside a Mitsuba integrator's symbolic loops.
+
+The sampling DTree of every spatial leaf is rasterized (``SDTree.to_grids``) into a res x res
+grid over Mueller's cylindrical square (``tree.dir_to_square``). Per leaf, the grid's CDF is
+rounded to float32 once, made non-decreasing, its last entry set to 1.0, and the probabilities are
+the differences of that rounded CDF (as ``pipeline.directions.guiding_dr``): the density ``pdf``
+reports is exactly the one ``sample`` realizes over the cells. A cell whose float32 probability is
+zero is never sampled and has pdf 0 (BSDF sampling in the integrator's mixture covers it).
+
+Everything traces symbolically: the spatial descent is a Python ``for`` over the tree's (fixed)
+depth with masked gathers, the cell choice one ``dr.binary_search`` over the leaf's CDF row.
+``sample`` returns ``pdf(leaf, d)`` of the direction it made, so sampling weights and MIS weights
+of the integrator use the same function of the direction (a float32 round trip can move a point
+within ~1e-7 of a cell edge to the neighbouring cell; the density is then that cell's). Memory:
+two float32 tables of n_leaves * res**2 entries (4096 leaves at res 64: 64 MiB each). Create
+after ``mitsuba.set_variant``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.eval.sdtree.tree import FOUR_PI, ONE_MINUS, SDTree
+
+INV_TWO_PI = float(1.0 / (2.0 * np.pi))
+
+
+def dir_to_square_dr(d):
+    """mi.Vector3f world unit directions -> mi.Point2f in [0, 1)^2 (float32, clamped)."""
+    import drjit as dr
+    import mitsuba as mi
+
+    u = dr.clip(dr.fma(d.z, 0.5, 0.5), 0.0, ONE_MINUS)
+    v = dr.atan2(d.y, d.x) * INV_TWO_PI
+    v = dr.clip(dr.select(v < 0.0, v + 1.0, v), 0.0, ONE_MINUS)
+    return mi.Point2f(u, v)
+
+
+def square_to_dir_dr(uv):
+    """mi.Point2f on the square -> mi.Vector3f world unit directions."""
+    import drjit as dr
+    import mitsuba as mi
+
+    z = dr.fma(uv.x, 2.0, -1.0)
+    r = dr.safe_sqrt(dr.fma(-z, z, 1.0))
+    s, c = dr.sincos(uv.y * (2.0 * np.pi))
+    return mi.Vector3f(r * c, r * s, z)
+
+
+class SDTreeGuideDr:
+    """Dr.Jit tables of an SDTree's sampling distributions: lookup, sample and pdf per lane."""
+
+    def __init__(self, tree: SDTree, resolution: int | None = None) -> None:
+        import drjit as dr
+        import mitsuba as mi
+
+        self._dr, self._mi = dr, mi
+        res = 1 << tree.max_dir_depth if resolution is None else int(resolution)
+        grids = tree.to_grids(res)
+        n, cells = grids.shape[0], res * res
+        self.resolution = res
+        self.n_leaves = n
+        self.depth = tree.depth
+        cdf32 = np.cumsum(grids.reshape(n, cells), axis=1).astype(np.float32)
+        cdf32 = np.maximum.accumulate(cdf32, axis=1)
+        cdf32[:, -1] = 1.0
+        self.probs = np.diff(cdf32.astype(np.float64), axis=1, prepend=0.0)
+        """(n_leaves, res * res) float64: the cell probabilities this float32 sampler realizes
+        (cell ``k = iu * res + iv``)."""
+        self.cdf = mi.Float(cdf32.ravel())
+        self.pdf_table = mi.Float((self.probs * (cells / FOUR_PI)).astype(np.float32).ravel())
+        edges = np.arange(res + 1, dtype=np.float64) / res
+        self.cell_lo = mi.Float(edges[:-1].astype(np.float32))
+        # Largest float32 inside each cell: lo + s * size can round up onto the next cell's edge.
+        self.cell_hi = mi.Float(np.nextafter(edges[1:].astype(np.float32), np.float32(0.0)))
+        self.axis = mi.Int32(tree.axis)
+        self.split = mi.Float(tree.split)
+        self.child = mi.UInt32(np.maximum(tree.child, 0).astype(np.uint32))
+        self.leaf_id = mi.UInt32(np.maximum(tree.leaf_id, 0).astype(np.uint32))
+
+    def lookup(self, p, active=True):
+        """Spatial leaf id (mi.UInt32) of each mi.Point3f; points outside the box go to the leaf
+        that the point clamped into the box would (the descent only compares with splits)."""
+        dr, mi = self._dr, self._mi
+        node = dr.zeros(mi.UInt32, dr.width(p))
+        for _ in range(self.depth):
+            ax = dr.gather(mi.Int32, self.axis, node, active)
+            sp = dr.gather(mi.Float, self.split, node, active)
+            first = dr.gather(mi.UInt32, self.child, node, active)
+            coord = dr.select(ax == 0, p.x, dr.select(ax == 1, p.y, p.z))
+            nxt = first + dr.select(coord < sp, mi.UInt32(0), mi.UInt32(1))
+            node = dr.select(ax >= 0, nxt, node)
+        return dr.gather(mi.UInt32, self.leaf_id, node, active)
+
+    def sample_square(self, leaf, s1, s2, active=True):
+        """(UInt32 leaf, Float, Point2f) -> (Point2f uv, UInt32 cell k = iu * res + iv)."""
+        dr, mi = self._dr, self._mi
+        cells = self.resolution * self.resolution
+        base = leaf * cells
+        k = dr.binary_search(
+            0, cells - 1,
+            lambda i: dr.gather(mi.Float, self.cdf, base + i, active) <= s1,
+        )
+        iu = k // self.resolution
+        iv = k - iu * self.resolution
+        size = 1.0 / self.resolution
+        u = dr.minimum(dr.fma(s2.x, size, dr.gather(mi.Float, self.cell_lo, iu, active)),
+                       dr.gather(mi.Float, self.cell_hi, iu, active))
+        v = dr.minimum(dr.fma(s2.y, size, dr.gather(mi.Float, self.cell_lo, iv, active)),
+                       dr.gather(mi.Float, self.cell_hi, iv, active))
+        return mi.Point2f(u, v), mi.UInt32(k)
+
+    def sample(self, leaf, s1, s2, active=True):
+        """(UInt32 leaf, Float s1 for the cell, Point2f s2 in the cell) -> (Vector3f world
+        direction, Float solid-angle pdf ``pdf(leaf, d)``)."""
+        uv, _ = self.sample_square(leaf, s1, s2, active)
+        d = square_to_dir_dr(uv)
+        return d, self.pdf(leaf, d, active)
+
+    def cell_of(self, d):
+        """Grid cell (UInt32 ``iu * res + iv``) of world directions."""
+        dr, mi = self._dr, self._mi
+        uv = dir_to_square_dr(d)
+        res = self.resolution
+        iu = dr.minimum(mi.UInt32(uv.x * res), res - 1)
+        iv = dr.minimum(mi.UInt32(uv.y * res), res - 1)
+        return iu * res + iv
+
+    def pdf(self, leaf, d, active=True):
+        """Solid-angle pdf (mi.Float) of the leaf's guide at world direction d (0 if inactive)."""
+        dr, mi = self._dr, self._mi
+        k = self.cell_of(d)
+        return dr.gather(mi.Float, self.pdf_table, leaf * (self.resolution ** 2) + k, active)
+
+    def square_pdf_image(self, leaf_id: int) -> np.ndarray:
+        """(res, res) float64 density over the square ``[iu, iv]`` of one leaf (for plots)."""
+        res = self.resolution
+        return self.probs[int(leaf_id)].reshape(res, res) * (res * res)

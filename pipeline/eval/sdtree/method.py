@@ -1,0 +1,171 @@
+"""The ``sdtree`` evaluation method: practical path guiding (Mueller et al. 2017) at the first
+non-specular vertex, trained online inside the time budget.
+
+Training (Mueller sec. 5): pass k renders ``2^k`` spp with the guide of the previous passes
+(pass 0: BSDF sampling only, no guide) through the ``guided`` integrator with ``record = True``,
+deposits each camera path's first-vertex sample (position, direction, its mixture pdf, the
+luminance of the radiance arriving along it) into the SD-tree and refines it. Passes double
+while the training time plus the next pass (estimated as twice the last) fits in
+``train_fraction`` of the budget; the rest of the budget renders the final image with the last
+guide (Mueller keeps only the final pass's image too). Guide/BSDF selection probability 0.5 at
+every guided vertex (Mueller's fixed mixture; DESIGN.md section 9). All of it is timed.
+
+What is smaller than Mueller's: the guide is used at the first non-specular vertex only (as every
+method of this harness, so they differ only in the guide); no spatial/directional box filtering
+of the records (nearest leaf); and the spatial split constant ``c`` defaults to 4000 instead of
+12000, because our images have 1-10 % of the pixels of Mueller's and so far fewer records per
+pass. The recorded radiance is the MIS-weighted estimate along the sampled direction (NEE at the
+vertex itself excluded), so light that NEE samples well is partly discounted, as in Mueller's
+implementation.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from pipeline.eval.budget import BudgetRun, render_budget
+from pipeline.eval.methods import SQUARE_RES, EvalContext, Method
+from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr
+from pipeline.eval.sdtree.tree import SDTree
+from pipeline.seeds import uint32_seed
+
+LUMINANCE = (0.2126, 0.7152, 0.0722)
+
+
+class SDTreeDirectionGuide:
+    """The ``DirectionGuide`` of an SD-tree: spatial leaf of the vertex, fixed alpha."""
+
+    per_pixel = False
+
+    def __init__(self, tree: SDTreeGuideDr, alpha: float) -> None:
+        self.tree = tree
+        self.alpha = float(alpha)
+
+    def at(self, si: Any, pixel: Any, active: Any) -> Any:
+        return self.tree.lookup(si.p, active)
+
+    def alpha_at(self, ctx: Any, active: Any) -> Any:
+        import drjit as dr
+        import mitsuba as mi
+
+        return dr.select(active, mi.Float(self.alpha), 0.0)
+
+    def sample(self, ctx: Any, s1: Any, s2: Any, active: Any) -> Any:
+        d, _ = self.tree.sample(ctx, s1, s2, active)
+        return d
+
+    def pdf(self, ctx: Any, d: Any, active: Any) -> Any:
+        return self.tree.pdf(ctx, d, active)
+
+
+def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
+                  tree: SDTree, max_lanes: int = 1 << 20) -> dict[str, int]:
+    """Render ``spp`` camera paths per pixel with ``integrator`` and record them into ``tree``."""
+    import drjit as dr
+
+    sensor = scene.sensors()[0]
+    w, h = (int(x) for x in sensor.film().size())
+    total = w * h * int(spp)
+    integrator.record = True
+    recorded = dropped = 0
+    try:
+        for k, start in enumerate(range(0, total, max_lanes)):
+            n = min(max_lanes, total - start)
+            idx = dr.arange(mi.UInt32, start, start + n)
+            pix = idx // int(spp)
+            sampler = mi.load_dict({"type": "independent"})
+            sampler.seed(uint32_seed(seed, "sdtree-pass", k), n)
+            fx = (mi.Float(pix % w) + sampler.next_1d()) / w
+            fy = (mi.Float(pix // w) + sampler.next_1d()) / h
+            ray, _ = sensor.sample_ray(0.0, sampler.next_1d(), mi.Point2f(fx, fy),
+                                       sampler.next_2d())
+            integrator.set_pixels(pix)
+            integrator.sample(dr.ADMode.Primal, scene, sampler, ray, None, None, mi.Bool(True))
+            r = integrator.records
+            li = r["li"]
+            lum = li[0] * LUMINANCE[0] + li[1] * LUMINANCE[1] + li[2] * LUMINANCE[2]
+            dr.eval(r["p"], r["wo"], r["pdf"], lum, r["valid"])
+            ok = np.asarray(r["valid"]).astype(bool)
+            pos = np.stack([np.asarray(r["p"][i]) for i in range(3)], -1)[ok]
+            wo = np.stack([np.asarray(r["wo"][i]) for i in range(3)], -1)[ok]
+            pdf = np.asarray(r["pdf"])[ok]
+            rad = np.asarray(lum)[ok]
+            dropped += tree.record(pos, wo, rad, pdf)
+            recorded += int(ok.sum())
+    finally:
+        integrator.record = False
+        integrator.records = None
+        integrator.set_pixels(None)
+    return {"recorded": recorded, "dropped": dropped}
+
+
+class SDTreeMethod(Method):
+    name = "sdtree"
+
+    def __init__(self, alpha: float = 0.5, c: float = 4000.0, rho: float = 0.01,
+                 max_dir_depth: int = 6, train_fraction: float = 0.5,
+                 max_spatial_leaves: int = 2048) -> None:
+        self.alpha, self.c, self.rho = float(alpha), float(c), float(rho)
+        self.max_dir_depth = int(max_dir_depth)
+        self.train_fraction = float(train_fraction)
+        self.max_spatial_leaves = int(max_spatial_leaves)
+        self._guide: SDTreeGuideDr | None = None
+
+    def run(self, ec: EvalContext, budget_s: float, seed: int, on_round=None) -> BudgetRun:
+        from pipeline.eval.guided import register
+
+        mi = ec.mi
+        t_start = time.perf_counter()
+        register()
+        integrator = mi.load_dict({"type": "guided", "max_depth": ec.max_depth})
+        tree = SDTree.from_scene(ec.scene, c=self.c, rho=self.rho,
+                                 max_dir_depth=self.max_dir_depth,
+                                 max_spatial_leaves=self.max_spatial_leaves)
+        guide: SDTreeGuideDr | None = None
+        passes: list[dict[str, Any]] = []
+        t_last = None
+        k = 0
+        while True:
+            t_train = time.perf_counter() - t_start
+            if t_last is not None and t_train + 2.0 * t_last > self.train_fraction * budget_s:
+                break
+            t0 = time.perf_counter()
+            integrator.set_guide(None if guide is None else SDTreeDirectionGuide(guide,
+                                                                                 self.alpha))
+            info = training_pass(mi, ec.scene, integrator, 1 << k, uint32_seed(seed, "pass", k),
+                                 tree)
+            tree.refine(k)
+            guide = SDTreeGuideDr(tree)
+            t_last = time.perf_counter() - t0
+            passes.append({"spp": 1 << k, "s": round(t_last, 3), "spatial_leaves": tree.n_leaves,
+                           **info})
+            k += 1
+        integrator.set_guide(SDTreeDirectionGuide(guide, self.alpha))
+        self._guide = guide
+        run = render_budget(mi, ec.scene, integrator, budget_s, seed, t_start, on_round=on_round)
+        run.extra = {"training_passes": len(passes), "training_spp": sum(p["spp"] for p in passes),
+                     "spatial_leaves": tree.n_leaves, "alpha": self.alpha, "passes": passes}
+        return run
+
+    def guide_square(self, ec: EvalContext) -> np.ndarray | None:
+        """The trained guide's density at the chosen pixel's vertex, over that pixel's square."""
+        import drjit as dr
+
+        if self._guide is None:
+            return None
+        mi = ec.mi
+        pos, normal, ok = ec.pixel_frame()
+        if not ok:
+            return None
+        w, cos = ec.square_directions(normal)
+        n = len(w)
+        p = mi.Point3f(*(mi.Float(np.full(n, pos[i], np.float32)) for i in range(3)))
+        d = mi.Vector3f(*(mi.Float(np.ascontiguousarray(w[:, i], np.float32)) for i in range(3)))
+        leaf = self._guide.lookup(p, True)
+        pdf = self._guide.pdf(leaf, d, True)
+        dr.eval(pdf)
+        sq = np.asarray(pdf, np.float64) * np.pi / np.maximum(cos, 1e-12)
+        return sq.reshape(SQUARE_RES, SQUARE_RES)

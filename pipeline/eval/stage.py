@@ -1,0 +1,107 @@
+"""The eval stage: one task per test scene of the manifest (``eval.scenes``), then a summary.
+
+Each task runs ``scene_eval.evaluate_scene`` (reference, every method at every budget, the
+report) into its task folder. The tasks are timed, so they run one at a time in the main process
+with every core (``exclusive``), whatever ``--workers`` says. References are cached in
+``<run>/eval/.reference-cache/`` by (scene, resolution, spp, depth), across reruns. ``finalize``
+writes ``summary.json`` and ``summary.md``: per scene and budget each method's rMSE and its ratio
+to ``pt``, and each method's unbiasedness test.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from pipeline.errors import InputError
+from pipeline.manifest import Manifest
+from pipeline.runner import Stage, StageOutputs, Task, TaskContext
+from pipeline.storage import atomic_write_json, atomic_write_text
+
+BUILTIN_SCENES = ("cornell-box",)
+
+
+def _task_id(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "-" for c in name) or "scene"
+
+
+class EvalStage(Stage):
+    name = "eval"
+    depends_on = ("scenegen",)
+    code_packages = ("pipeline.render", "pipeline.directions", "pipeline.storage",
+                     "pipeline.scenes")
+    exclusive = True
+
+    def section(self, manifest: Manifest) -> dict[str, Any]:
+        return {"seed": manifest.seed, "variant": manifest.render.variant,
+                "max_depth": manifest.eval.max_depth or manifest.render.max_depth,
+                "eval": manifest.eval.model_dump(mode="json")}
+
+    def tasks(self, manifest: Manifest, upstream: Mapping[str, StageOutputs]) -> list[Task]:
+        scenes = upstream["scenegen"].tasks
+        out = []
+        for entry in manifest.eval.scenes:
+            if entry in scenes:
+                out.append(Task(_task_id(entry), {"scene": entry}, {"scene": scenes[entry]}))
+            elif entry in BUILTIN_SCENES:
+                out.append(Task(_task_id(entry), {"scene": entry}, {}))
+            else:
+                path = manifest.resolve_path(entry)
+                if not path.is_file():
+                    raise InputError(f"eval.scenes: {entry!r} is not a scenegen task of this "
+                                     f"run, a built-in ({', '.join(BUILTIN_SCENES)}) or a file")
+                digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+                out.append(Task(_task_id(path.parent.name if path.stem == "scene"
+                                         else path.stem),
+                                {"scene": str(path.resolve()), "sha256": digest}, {}))
+        return out
+
+    def run_task(self, ctx: TaskContext) -> None:
+        from pipeline.eval.scene_eval import SceneOptions, evaluate_scene
+
+        m, cfg = ctx.manifest, ctx.manifest.eval
+        spec = (str(ctx.task.upstream["scene"] / "scene.xml") if "scene" in ctx.task.upstream
+                else ctx.task.inputs["scene"])
+        o = SceneOptions(width=cfg.width, max_depth=cfg.max_depth or m.render.max_depth,
+                         reference_spp=cfg.reference_spp, budgets=tuple(cfg.budgets),
+                         methods=tuple(cfg.methods), seed=ctx.seed32("eval"),
+                         variant=m.render.variant, oracle_spl=cfg.oracle_spl,
+                         samples_depth=cfg.samples_depth, samples_spl=cfg.samples_spl,
+                         alpha_max=cfg.alpha_max, progress=False)
+        cache = ctx.out_dir.parent / ".reference-cache"
+        evaluate_scene(spec, ctx.out_dir, o, cache)
+
+    def finalize(self, manifest: Manifest, outputs: StageOutputs) -> None:
+        reports = {tid: json.loads((f / "report.json").read_text())
+                   for tid, f in sorted(outputs.tasks.items())}
+        summary: dict[str, Any] = {"manifest": manifest.name, "scenes": {}}
+        lines = [f"# Evaluation summary: {manifest.name}", "",
+                 "rMSE (ratio to pt) per scene, method and budget; unbiasedness test result.", ""]
+        for tid, rep in reports.items():
+            pt = {e["budget_s"]: float(e["rmse"]) for e in rep["methods"].get("pt", [])}
+            rows = {}
+            budgets = rep["budgets"]
+            lines += [f"## {tid}", "", "| method | " + " | ".join(f"{b:g} s" for b in budgets)
+                      + " | unbiased |", "|---|" + "---:|" * len(budgets) + "---|"]
+            for name, entries in rep["methods"].items():
+                cells, ratios = [], []
+                for e in entries:
+                    r = float(e["rmse"])
+                    ratio = r / pt[e["budget_s"]] if pt.get(e["budget_s"], 0) > 0 else None
+                    ratios.append(ratio)
+                    cells.append(f"{r:.3g}" + (f" ({ratio:.2f})" if ratio is not None else ""))
+                test = rep.get("unbiasedness", {}).get(name, {})
+                ok = test.get("passed")
+                rows[name] = {"rmse": [float(e["rmse"]) for e in entries], "ratio_to_pt": ratios,
+                              "time_s": [float(e["time_s"]) for e in entries],
+                              "unbiased": ok, "min_p": test.get("min_p")}
+                lines.append(f"| {name} | " + " | ".join(cells) + " | "
+                             + ("-" if ok is None else ("passed" if ok else "REJECTED")) + " |")
+            lines.append("")
+            summary["scenes"][tid] = {"budgets": budgets, "methods": rows,
+                                      "reference": rep["reference"]}
+        atomic_write_json(Path(outputs.root) / "summary.json", summary)
+        atomic_write_text(Path(outputs.root) / "summary.md", "\n".join(lines) + "\n")

@@ -1,0 +1,63 @@
+"""``eval-scene`` end to end on a tiny scene: the report's structure, the cache, bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from pipeline.eval.methods import METHODS
+
+
+def _cli(repo_root, *args):
+    return subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True,
+                          text=True, cwd=repo_root, timeout=900)
+
+
+@pytest.mark.slow
+def test_eval_scene_writes_the_report_and_reuses_the_reference(repo_root, tmp_path):
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    args = ["eval-scene", "--scene", "cornell-box", "--out", str(out), "--budgets", "0.5,1",
+            "--width", "16", "--height", "16", "--reference-spp", "256", "--max-depth", "4",
+            "--cache", str(cache), "--no-progress"]
+    r = _cli(repo_root, *args)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["scene"] == "cornell-box"
+    assert rep["reference"]["spp"] == 256 and rep["reference"]["rmse_estimate"] > 0
+    assert rep["reference"]["cached"] is False
+    assert set(rep["methods"]) == set(METHODS)
+    for name, entries in rep["methods"].items():
+        assert [e["budget_s"] for e in entries] == [0.5, 1.0]
+        for e in entries:
+            assert e["spp"] >= 2 and e["time_s"] > 0
+            assert 0 < e["rmse"] < 1 and 0 < e["rmse_trimmed"] <= e["rmse"] * 1.000001
+        test = rep["unbiasedness"][name]
+        assert test["false_alarm_rate"] == 0.01 and test["blocks"] > 0
+    for f in ["report.md", "error_vs_time.png", "images/reference.exr", "images/pt.png",
+              "errors/sdtree.png", "guides/oracle-d3.png", "guides/pt.png", "guides/sdtree.png"]:
+        assert (out / f).is_file(), f
+    md = (out / "report.md").read_text()
+    assert "| oracle-d2 |" in md and "Unbiasedness" in md
+    # The reference comes from the cache the second time.
+    r = _cli(repo_root, *args[:-1], "--methods", "pt", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["reference"]["cached"] is True and list(rep["methods"]) == ["pt"]
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--scene", "nope.xml"], "nope.xml"),
+    (["--scene", "cornell-box", "--methods", "pt,magic"], "magic"),
+    (["--scene", "cornell-box", "--budgets", "10,x"], "--budgets"),
+    (["--scene", "cornell-box", "--budgets", "0"], "--budgets"),
+    (["--scene", "cornell-box", "--max-depth", "1"], "--max-depth"),
+])
+def test_eval_scene_bad_input_is_one_line_and_exit_2(repo_root, tmp_path, extra, words):
+    r = _cli(repo_root, "eval-scene", "--out", str(tmp_path / "o"), *extra)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = [x for x in r.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:") and words in lines[0], r.stderr
+    assert not (tmp_path / "o" / "report.json").exists()

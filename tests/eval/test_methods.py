@@ -1,0 +1,193 @@
+"""Every guided method of the harness is unbiased, and the per-pixel selection gets out of the way.
+
+Each method's guide is built the way ``eval-scene`` builds it (``pilot`` guides for the oracle and
+``samples``; a briefly trained SD-tree), rendered in independent rounds on small images at high
+spp, and compared with Mitsuba's ``path`` by the report's own test
+(``metrics.unbiasedness_test``: Welch t over pixel blocks, Sidak level, false-alarm rate 1 %).
+Scenes: diffuse, glossy, textured, mirror/glass (Cornell box variants).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+RES, DEPTH, ROUNDS, SPP = 16, 5, 8, 512
+
+
+@pytest.fixture(scope="module")
+def guided(mi):
+    from pipeline.eval import guided
+
+    guided.register()
+    return guided
+
+
+def cornell(mi, kind: str, res: int = RES):
+    d = mi.cornell_box()
+    d["sensor"]["film"].update({"width": res, "height": res, "rfilter": {"type": "box"}})
+    if kind == "glossy":
+        d["floor"]["bsdf"] = {"type": "roughconductor", "material": "Au", "alpha": 0.15}
+        d["small-box"]["bsdf"] = {"type": "roughplastic", "alpha": 0.1}
+    elif kind == "textured":
+        d["floor"]["bsdf"] = {"type": "diffuse", "reflectance": {
+            "type": "checkerboard", "color0": 0.05, "color1": 0.9,
+            "to_uv": mi.ScalarTransform4f().scale([8, 8, 1])}}
+        d["back"]["bsdf"] = {"type": "diffuse", "reflectance": {
+            "type": "checkerboard", "color0": {"type": "rgb", "value": [0.8, 0.1, 0.1]},
+            "color1": {"type": "rgb", "value": [0.1, 0.1, 0.8]},
+            "to_uv": mi.ScalarTransform4f().scale([5, 5, 1])}}
+    elif kind == "mirror":
+        d["back"]["bsdf"] = {"type": "conductor"}
+        d["small-box"]["bsdf"] = {"type": "plastic"}
+        d["large-box"]["bsdf"] = {"type": "dielectric"}
+    elif kind == "biglight":  # guide and NEE compete for the light: MIS errors show most
+        t = mi.ScalarTransform4f()
+        d["light"]["to_world"] = (t.translate([0, 0.99, 0]) @ t.rotate([1, 0, 0], 90)
+                                  @ t.scale([0.8, 0.8, 1]))
+        d["light"]["emitter"]["radiance"]["value"] = [2.0, 1.5, 1.0]
+    elif kind == "polished":  # a near-specular floor: guiding it cannot beat its BSDF
+        d["floor"]["bsdf"] = {"type": "roughconductor", "material": "Al", "alpha": 0.02}
+    return mi.load_dict(d)
+
+
+def rounds(mi, scene, integrator, seed0: int, k: int = ROUNDS, spp: int = SPP):
+    from pipeline.eval.metrics import Rounds
+
+    return Rounds(np.stack([np.asarray(mi.render(scene, integrator=integrator, spp=spp,
+                                                 seed=seed0 + i))[..., :3] for i in range(k)]))
+
+
+def pixel_integrator(mi, guide, alpha=None):
+    from pipeline.eval.guided import PixelGuide
+
+    integrator = mi.load_dict({"type": "guided", "max_depth": DEPTH})
+    a = guide.alpha if alpha is None else np.where(guide.valid, alpha, 0.0)
+    integrator.set_guide(PixelGuide.from_numpy(guide.distribution(), guide.normals, a,
+                                               guide.width, guide.height))
+    return integrator
+
+
+def sdtree_integrator(mi, scene, passes: int = 4):
+    from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr
+    from pipeline.eval.sdtree.method import SDTreeDirectionGuide, training_pass
+    from pipeline.eval.sdtree.tree import SDTree
+
+    integrator = mi.load_dict({"type": "guided", "max_depth": DEPTH})
+    tree = SDTree.from_scene(scene, c=200.0)
+    for k in range(passes):
+        training_pass(mi, scene, integrator, 1 << k, 100 + k, tree)
+        tree.refine(k)
+        integrator.set_guide(SDTreeDirectionGuide(SDTreeGuideDr(tree), 0.5))
+    return integrator, tree
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["diffuse", "glossy", "textured", "mirror"])
+def test_guided_methods_are_unbiased(mi, guided, kind):
+    from pipeline.eval.metrics import unbiasedness_test
+    from pipeline.eval.pilot import pilot_guides
+
+    scene = cornell(mi, kind)
+    ref = rounds(mi, scene, mi.load_dict({"type": "path", "max_depth": DEPTH}), 1000)
+    guides = pilot_guides(mi, scene, [1, 2], 2, DEPTH, seed=5)
+    samples = pilot_guides(mi, scene, [2], 1, DEPTH, seed=6)[2]
+    sd, tree = sdtree_integrator(mi, scene)
+    assert tree.n_leaves > 1  # it did learn a spatial structure
+    methods = {"oracle-d1": pixel_integrator(mi, guides[1]),
+               "oracle-d2": pixel_integrator(mi, guides[2]),
+               "samples": pixel_integrator(mi, samples), "sdtree": sd}
+    # 4 methods tested together: Sidak over the methods too (each test has level 1 - 0.99^(1/4)).
+    level = 1.0 - 0.99 ** (1 / len(methods))
+    for i, (name, integrator) in enumerate(methods.items()):
+        r = rounds(mi, scene, integrator, 2000 + 100 * i)
+        t = unbiasedness_test(r, ref, block=4, alpha=level)
+        assert t["passed"] and t["nonfinite"] == 0, (name, t)
+        assert np.all(np.isfinite(r.mean))
+
+
+@pytest.mark.slow
+def test_unbiasedness_test_rejects_a_biased_guided_estimator(mi, guided):
+    """Power: NEE weights that ignore the guide's pdf (biased) fail the same test."""
+    from pipeline.eval.metrics import unbiasedness_test
+    from pipeline.eval.pilot import pilot_guides
+
+    scene = cornell(mi, "biglight")
+    ref = rounds(mi, scene, mi.load_dict({"type": "path", "max_depth": DEPTH}), 1000)
+    integrator = pixel_integrator(mi, pilot_guides(mi, scene, [2], 2, DEPTH, seed=5)[2], 0.5)
+    integrator._nee_uses_mixture = False
+    t = unbiasedness_test(rounds(mi, scene, integrator, 3000), ref, block=4, alpha=0.01)
+    assert not t["passed"], t
+
+
+def test_selection_gets_out_of_the_way_on_a_polished_floor(mi):
+    """Near-specular floor pixels: BSDF sampling already follows the integrand: alpha = 0."""
+    from pipeline.eval.pilot import pilot_guides
+    from pipeline.render.firsthit import first_hits
+
+    res = 24
+    scene = cornell(mi, "polished", res)
+    g = pilot_guides(mi, scene, [2], 2, DEPTH, seed=9)[2]
+    ys, xs = np.mgrid[0:res, 0:res]
+    hits = first_hits(mi, scene, np.stack([xs.ravel() + 0.5, ys.ravel() + 0.5], -1), seed=1)
+    floor = hits.valid & (hits.normal[:, 1] > 0.99) & (hits.position[:, 1] < -0.98)
+    walls = hits.valid & ~floor
+    assert floor.sum() > 20 and walls.sum() > 20
+    assert np.mean(g.alpha[floor] == 0) > 0.9, g.alpha[floor]
+    assert np.mean(g.alpha[walls] > 0) > 0.5  # diffuse walls do take the guide
+
+
+def test_selection_off_where_nee_does_all_the_work(mi):
+    """max_depth 2 (direct light only) with a small light: the target is what NEE leaves, ~0."""
+    from pipeline.eval.pilot import pilot_guides
+
+    scene = cornell(mi, "diffuse", 16)
+    direct = pilot_guides(mi, scene, [2], 2, 2, seed=9)[2]
+    full = pilot_guides(mi, scene, [2], 2, DEPTH, seed=9)[2]
+    assert direct.stats["alpha_mean"] < 0.5 * full.stats["alpha_mean"], (direct.stats,
+                                                                          full.stats)
+
+
+def test_choose_alpha_on_synthetic_integrands():
+    from pipeline.eval.pilot import choose_alpha
+
+    rng = np.random.default_rng(0)
+    s = 4096
+    q = np.full((3, s), 1.0)
+    p_bsdf = np.full((3, s), 1.0)
+    peak = rng.random(s) < 0.05
+    p_guide = np.where(peak, 19.0, 0.0)[None].repeat(3, 0) + 0.0
+    g = np.stack([np.where(peak, 1.0, 0.0),  # all of it where the guide is: guide
+                  np.ones(s),  # follows the BSDF: no guide
+                  np.zeros(s)])  # nothing: no guide
+    a, gain = choose_alpha(g, s * q, p_bsdf, p_guide, alpha_max=0.8)
+    assert a[0] == pytest.approx(0.8) and gain[0] < 0.3
+    assert a[1] == 0.0 and gain[1] == 1.0
+    assert a[2] == 0.0
+    # A delta lobe carrying most of the second moment: guiding only makes it 1 / (1 - alpha).
+    a, _ = choose_alpha(g[:1], s * q[:1], p_bsdf[:1], p_guide[:1], 0.8, delta=np.array([10.0]))
+    assert a[0] < 0.3
+
+
+def test_pilot_is_finite_on_stiff_scenes(mi):
+    """A 1e5 tiny light, a near-black scene and a mirror first hit: values, alpha finite."""
+    from pipeline.eval.pilot import pilot_guides
+
+    for kind, change in [("tiny", 1e5), ("dark", 1e-6), ("mirror", None)]:
+        d = mi.cornell_box()
+        d["sensor"]["film"].update({"width": 12, "height": 12, "rfilter": {"type": "box"}})
+        if change is not None:
+            t = mi.ScalarTransform4f()
+            s = 0.01 if kind == "tiny" else 1.0
+            d["light"]["to_world"] = (t.translate([0, 0.99, 0]) @ t.rotate([1, 0, 0], 90)
+                                      @ t.scale([0.23 * s, 0.19 * s, 1]))
+            d["light"]["emitter"]["radiance"]["value"] = [change] * 3
+        else:
+            d["back"]["bsdf"] = {"type": "conductor"}
+        g = pilot_guides(mi, mi.load_dict(d), [1, 3], 2, DEPTH, seed=2)
+        for guide in g.values():
+            assert np.all(np.isfinite(guide.values)) and np.all(guide.values >= 0), kind
+            assert np.all((guide.alpha >= 0) & (guide.alpha <= 0.8)), kind
+            assert guide.valid.sum() > 50, kind
+            dist = guide.distribution()
+            assert np.all(np.isfinite(dist.probs)), kind
