@@ -34,14 +34,27 @@ class BudgetRun:
     """Everything the method spent, preprocessing included."""
     preprocess_s: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
+    prior: list[tuple[int, np.ndarray]] = field(default_factory=list)
+    """(spp, image) rendered before the rounds by the same unbiased estimator (an online
+    method's training passes): part of the image, not of the between-round statistics."""
 
     @property
     def spp(self) -> int:
-        return self.spp_round * len(self.rounds)
+        return self.spp_round * len(self.rounds) + sum(n for n, _ in self.prior)
 
     @property
     def mean(self) -> np.ndarray:
+        """The mean of the rounds (what the unbiasedness test sees)."""
         return np.mean(np.stack(self.rounds), axis=0, dtype=np.float64).astype(np.float32)
+
+    @property
+    def image(self) -> np.ndarray:
+        """The method's image: every sample it rendered, rounds and prior, weighted by spp
+        (fixed weights: unbiased, unlike weights estimated from the images)."""
+        total = self.spp_round * np.sum(np.stack(self.rounds), axis=0, dtype=np.float64)
+        for n, img in self.prior:
+            total += n * img.astype(np.float64)
+        return (total / self.spp).astype(np.float32)
 
 
 def render_image(mi: Any, scene: Any, integrator: Any, spp: int, seed: int) -> np.ndarray:

@@ -172,7 +172,7 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
             with tqdm(desc=desc, unit="round", disable=not o.progress) as bar:
                 run = m.run(ec, budget, uint32_seed(o.seed, "method", m.name, budget),
                             on_round=lambda k, spp: bar.update(1))
-            img = run.mean
+            img = run.image
             err = metrics.rmse(img, ref_mean)
             results.append(report.MethodResult(
                 m.name, budget, run.time_s, run.spp, err, metrics.rmse_trimmed(img, ref_mean),

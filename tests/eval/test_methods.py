@@ -191,3 +191,18 @@ def test_pilot_is_finite_on_stiff_scenes(mi):
             assert guide.valid.sum() > 50, kind
             dist = guide.distribution()
             assert np.all(np.isfinite(dist.probs)), kind
+
+
+@pytest.mark.slow
+def test_sdtree_training_pass_images_are_unbiased(mi, guided):
+    """The training passes' images (part of the sdtree image) agree with ``path`` too."""
+    from pipeline.eval.metrics import Rounds, unbiasedness_test
+    from pipeline.eval.sdtree.method import training_pass
+
+    scene = cornell(mi, "glossy")
+    ref = rounds(mi, scene, mi.load_dict({"type": "path", "max_depth": DEPTH}), 1000)
+    integrator, tree = sdtree_integrator(mi, scene)
+    images = [training_pass(mi, scene, integrator, SPP, 500 + i, tree)[1] for i in range(ROUNDS)]
+    assert images[0].shape == (RES, RES, 3)
+    t = unbiasedness_test(Rounds(np.stack(images)), ref, block=4, alpha=0.01)
+    assert t["passed"], t

@@ -7,8 +7,11 @@ deposits each camera path's first-vertex sample (position, direction, its mixtur
 luminance of the radiance arriving along it) into the SD-tree and refines it. Passes double
 while the training time plus the next pass (estimated as twice the last) fits in
 ``train_fraction`` of the budget; the rest of the budget renders the final image with the last
-guide (Mueller keeps only the final pass's image too). Guide/BSDF selection probability 0.5 at
-every guided vertex (Mueller's fixed mixture; DESIGN.md section 9). All of it is timed.
+guide. The training passes' images are not thrown away (as Mueller 2017 does): every pass is an
+unbiased estimate, so the image is the spp-weighted mean of all passes and the final rounds
+(fixed weights keep it unbiased; Mueller 2019 weights by estimated variance). Guide/BSDF
+selection probability 0.5 at every guided vertex (Mueller's fixed mixture; DESIGN.md section 9).
+All of it is timed.
 
 What is smaller than Mueller's: the guide is used at the first non-specular vertex only (as every
 method of this harness, so they differ only in the guide); no spatial/directional box filtering
@@ -62,18 +65,23 @@ class SDTreeDirectionGuide:
 
 
 def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
-                  tree: SDTree, max_lanes: int = 1 << 20) -> dict[str, int]:
-    """Render ``spp`` camera paths per pixel with ``integrator`` and record them into ``tree``."""
+                  tree: SDTree, max_lanes: int = 1 << 20) -> tuple[dict[str, int], np.ndarray]:
+    """Render ``spp`` camera paths per pixel with ``integrator``, record them into ``tree``;
+    return the counts and the pass's image (H, W, 3), pixel = mean of its ``spp`` paths (a box
+    filter, as the evaluation's films)."""
     import drjit as dr
 
     sensor = scene.sensors()[0]
     w, h = (int(x) for x in sensor.film().size())
-    total = w * h * int(spp)
+    spp = int(spp)
+    total = w * h * spp
+    lanes_max = max(spp, max_lanes // spp * spp)  # whole pixels per chunk
+    image = np.zeros((w * h, 3), np.float64)
     integrator.record = True
     recorded = dropped = 0
     try:
-        for k, start in enumerate(range(0, total, max_lanes)):
-            n = min(max_lanes, total - start)
+        for k, start in enumerate(range(0, total, lanes_max)):
+            n = min(lanes_max, total - start)
             idx = dr.arange(mi.UInt32, start, start + n)
             pix = idx // int(spp)
             sampler = mi.load_dict({"type": "independent"})
@@ -83,11 +91,15 @@ def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
             ray, _ = sensor.sample_ray(0.0, sampler.next_1d(), mi.Point2f(fx, fy),
                                        sampler.next_2d())
             integrator.set_pixels(pix)
-            integrator.sample(dr.ADMode.Primal, scene, sampler, ray, None, None, mi.Bool(True))
+            L, _, _, _ = integrator.sample(dr.ADMode.Primal, scene, sampler, ray, None, None,
+                                           mi.Bool(True))
             r = integrator.records
             li = r["li"]
             lum = li[0] * LUMINANCE[0] + li[1] * LUMINANCE[1] + li[2] * LUMINANCE[2]
-            dr.eval(r["p"], r["wo"], r["pdf"], lum, r["valid"])
+            px = dr.block_sum(L, spp) / spp
+            dr.eval(r["p"], r["wo"], r["pdf"], lum, r["valid"], px)
+            p0 = start // spp
+            image[p0:p0 + n // spp] = np.stack([np.asarray(px[i]) for i in range(3)], -1)
             ok = np.asarray(r["valid"]).astype(bool)
             pos = np.stack([np.asarray(r["p"][i]) for i in range(3)], -1)[ok]
             wo = np.stack([np.asarray(r["wo"][i]) for i in range(3)], -1)[ok]
@@ -99,7 +111,7 @@ def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
         integrator.record = False
         integrator.records = None
         integrator.set_pixels(None)
-    return {"recorded": recorded, "dropped": dropped}
+    return {"recorded": recorded, "dropped": dropped}, image.reshape(h, w, 3).astype(np.float32)
 
 
 class SDTreeMethod(Method):
@@ -126,6 +138,7 @@ class SDTreeMethod(Method):
                                  max_spatial_leaves=self.max_spatial_leaves)
         guide: SDTreeGuideDr | None = None
         passes: list[dict[str, Any]] = []
+        prior: list[tuple[int, np.ndarray]] = []
         t_last = None
         k = 0
         while True:
@@ -135,8 +148,9 @@ class SDTreeMethod(Method):
             t0 = time.perf_counter()
             integrator.set_guide(None if guide is None else SDTreeDirectionGuide(guide,
                                                                                  self.alpha))
-            info = training_pass(mi, ec.scene, integrator, 1 << k, uint32_seed(seed, "pass", k),
-                                 tree)
+            info, image = training_pass(mi, ec.scene, integrator, 1 << k,
+                                        uint32_seed(seed, "pass", k), tree)
+            prior.append((1 << k, image))
             tree.refine(k)
             guide = SDTreeGuideDr(tree)
             t_last = time.perf_counter() - t0
@@ -146,6 +160,7 @@ class SDTreeMethod(Method):
         integrator.set_guide(SDTreeDirectionGuide(guide, self.alpha))
         self._guide = guide
         run = render_budget(mi, ec.scene, integrator, budget_s, seed, t_start, on_round=on_round)
+        run.prior = prior
         run.extra = {"training_passes": len(passes), "training_spp": sum(p["spp"] for p in passes),
                      "spatial_leaves": tree.n_leaves, "alpha": self.alpha, "passes": passes}
         return run
