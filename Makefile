@@ -10,8 +10,8 @@ WORKERS ?=
 OUT ?=
 RUNARGS := --manifest $(MANIFEST) $(if $(WORKERS),--workers $(WORKERS)) $(if $(OUT),--out $(OUT))
 
-.PHONY: setup llvm smoke run scenes groundtruth import-scene base-scenes test test-fast lint \
-        bench-tracer bench-groundtruth bench-guided validate clean
+.PHONY: setup llvm smoke run scenes groundtruth eval eval-scene import-scene base-scenes test \
+        test-fast lint bench-tracer bench-groundtruth bench-guided validate clean
 
 setup: $(STAMP) llvm
 
@@ -41,6 +41,16 @@ scenes: setup
 
 groundtruth: setup
 	$(PY) -m pipeline groundtruth $(RUNARGS)
+
+# The eval stage on a manifest's test scenes (timed: one scene at a time, every core).
+eval: setup
+	$(PY) -m pipeline eval $(RUNARGS)
+
+# One scene, every method: make eval-scene SCENE=../shared/scenes/veach-lamp/scene.xml DIR=out
+BUDGETS ?= 10,30,60
+eval-scene: setup
+	@test -n "$(SCENE)" -a -n "$(DIR)" || { echo "usage: make eval-scene SCENE=... DIR=... [BUDGETS=10,30,60]" >&2; exit 2; }
+	$(PY) -m pipeline eval-scene --scene "$(SCENE)" --out "$(DIR)" --budgets $(BUDGETS)
 
 # make import-scene FILE=path/to/scene.xml DIR=out/folder
 import-scene: setup

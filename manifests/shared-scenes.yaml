@@ -15,3 +15,13 @@ scenegen:
     - {base: ../../shared/scenes/torus/scene.xml, variants: 4}
     - {base: ../../shared/scenes/sponza/scene.xml, variants: 4}
     - {base: ../../shared/scenes/living-room/scene.xml, variants: 4}
+
+eval:                       # the equal-time table of the closing note of issue 5
+  scenes:
+    - ../../shared/scenes/veach-lamp/scene.xml
+    - ../../shared/scenes/torus/scene.xml
+    - ../../shared/scenes/sponza/scene.xml
+    - ../../shared/scenes/living-room/scene.xml
+  width: 80
+  reference_spp: 16384
+  budgets: [5, 15, 30]

@@ -31,12 +31,16 @@ The guide is any object with the ``DirectionGuide`` protocol below (per-pixel le
 per-lane context, ``alpha``, ``sample`` and ``pdf`` (solid angle, world directions) use it. The
 selection probability ``alpha`` is per lane: 0 switches the guide off there.
 
-With ``record = True`` the integrator keeps, per camera path, what an online guide learns from
-(``self.records`` after ``sample``): the first non-specular vertex, the direction sampled there,
-its mixture pdf and the radiance estimate arriving along it,
+A guide whose ``all_vertices`` is True (the SD-tree, as Mueller et al. use it) is used at every
+vertex with a smooth BSDF, not only the first.
+
+With ``record = True`` (or ``"first"``) the integrator keeps, per camera path, what an online
+guide learns from (``self.records`` after ``sample``): the first non-specular vertex, the
+direction sampled there, its mixture pdf and the radiance estimate arriving along it,
 ``L_in = (L_end - L_vertex) / (beta * weight)`` (the MIS-weighted emitter hit and everything
 beyond; NEE at the vertex itself is not part of it, so what NEE samples well counts only through
-its MIS weight).
+its MIS weight). ``record = "all"`` keeps the same for every vertex of every path
+(``max_depth`` entries per path, ``valid`` marks the real ones).
 
 Cost: the first bounce is peeled off the loop and carries the guide's work; the loop body
 carries it too only when the scene has delta-only BSDFs (a chain can put the first non-specular
@@ -169,8 +173,9 @@ def _integrator_class() -> type:
             self._guide: DirectionGuide | None = None
             self._pixel: Any = None
             self._nee_uses_mixture = True  # False: a deliberately biased variant (tests only)
-            self.record = False
+            self.record: bool | str = False
             self.records: dict[str, Any] | None = None
+            self._call: dict[str, Any] = {}
 
         def set_guide(self, guide: DirectionGuide | None) -> None:
             """Use ``guide`` in the following renders (None: plain path tracing)."""
@@ -217,11 +222,26 @@ def _integrator_class() -> type:
                 guided = pixel is not None and dr.width(pixel) == dr.width(ray.o)
             if pixel is None or dr.width(pixel) != dr.width(ray.o):
                 pixel = mi.UInt32(0)
+            record_all = self.record == "all"
             record = bool(self.record)
+            all_v = guided and bool(getattr(g, "all_vertices", False))
             # The guided vertex is the first hit unless a delta chain comes first: the first
             # bounce is peeled off the loop, and the loop body carries the guide's work only if
-            # the scene has delta-only BSDFs (otherwise it is Mitsuba's path, at its cost).
-            deeper = (guided or record) and self._chains_possible(scene)
+            # the scene has delta-only BSDFs (otherwise it is Mitsuba's path, at its cost) or the
+            # guide is used at every vertex.
+            deeper = (guided or record) and (all_v or record_all
+                                             or self._chains_possible(scene))
+            n_lanes = dr.width(ray.o)
+            depth_cap = max(1, int(self.max_depth)) if self.max_depth > 0 else 64
+            self._call = {"all_vertices": all_v, "record_all": record_all,
+                          "lane": dr.arange(mi.UInt32, n_lanes), "depth_cap": depth_cap}
+            if record_all:
+                m = n_lanes * depth_cap
+                self._call["buf"] = {
+                    "p": dr.zeros(mi.Point3f, m), "wo": dr.zeros(mi.Vector3f, m),
+                    "pdf": dr.zeros(mi.Float, m), "L": dr.zeros(mi.Spectrum, m),
+                    "beta": dr.zeros(mi.Spectrum, m), "ok": dr.zeros(mi.UInt32, m)}
+                dr.make_opaque(*self._call["buf"].values())
 
             state = (
                 mi.Ray3f(ray),
@@ -260,7 +280,16 @@ def _integrator_class() -> type:
             L, valid_ray = state[2], state[6]
             rec_L, rec_beta, rec_valid = state[14], state[15], state[16]
             self.records = None
-            if record:
+            if record_all:
+                b = self._call["buf"]
+                entry = dr.arange(mi.UInt32, n_lanes * depth_cap)
+                l_end = dr.gather(mi.Spectrum, L, entry // depth_cap)
+                ok = (b["ok"] > 0) & (dr.max(b["beta"]) > 0.0)
+                li = dr.select(ok, (l_end - b["L"]) / dr.select(b["beta"] > 0.0, b["beta"], 1.0),
+                               0.0)
+                self.records = {"p": b["p"], "wo": b["wo"], "pdf": b["pdf"], "li": li,
+                                "valid": ok}
+            elif record:
                 ok = rec_valid & (dr.max(rec_beta) > 0.0)
                 li = dr.select(ok, (L - rec_L) / dr.select(rec_beta > 0.0, rec_beta, 1.0), 0.0)
                 self.records = {"p": state[11], "wo": state[12], "pdf": state[13], "li": li,
@@ -287,18 +316,22 @@ def _integrator_class() -> type:
             active_next = active & (depth + 1 < self.max_depth) & si.is_valid()
             bsdf = si.bsdf(ray)
             smooth = mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+            call = self._call
             first = mi.Bool(False)
+            anyv = mi.Bool(False)
             if guided or record:
                 no_emitter = si.emitter(scene) == None  # noqa: E711
-                first = on_chain & active_next & smooth & no_emitter
+                anyv = active_next & smooth & no_emitter
+                first = on_chain & anyv
             on_chain = on_chain & ~smooth
+            where = anyv if call["all_vertices"] else first
             g_here = mi.Bool(False)
             a_here = mi.Float(0.0)
             gctx = None
             if guided:
-                gctx = g.at(si, pixel, first)
-                a_here = dr.select(first, g.alpha_at(gctx, first), 0.0)
-                g_here = first & (a_here > 0.0)
+                gctx = g.at(si, pixel, where)
+                a_here = dr.select(where, g.alpha_at(gctx, where), 0.0)
+                g_here = where & (a_here > 0.0)
 
             # ---- next-event estimation ----
             active_em = active_next & smooth
@@ -338,7 +371,17 @@ def _integrator_class() -> type:
                                      dr.select(g_here, (1.0 - a_here) * bs.pdf, next_pdf))
                 next_eta = dr.select(pick, 1.0, next_eta)
 
-            if record:
+            if record and call["record_all"]:
+                b = call["buf"]
+                ok = anyv & ~next_delta
+                idx = call["lane"] * call["depth_cap"] + dr.minimum(depth, call["depth_cap"] - 1)
+                dr.scatter(b["p"], si.p, idx, ok)
+                dr.scatter(b["wo"], wo, idx, ok)
+                dr.scatter(b["pdf"], next_pdf, idx, ok)
+                dr.scatter(b["L"], L, idx, ok)
+                dr.scatter(b["beta"], beta * bsdf_weight, idx, ok)
+                dr.scatter(b["ok"], mi.UInt32(1), idx, ok)
+            elif record:
                 rec_p = dr.select(first, si.p, rec_p)
                 rec_wo = dr.select(first, wo, rec_wo)
                 rec_pdf = dr.select(first & ~next_delta, next_pdf, rec_pdf)

@@ -71,16 +71,25 @@ class EvalContext:
         hits = first_hits(self.mi, self.scene, np.array([[x + 0.5, y + 0.5]]), seed=self.seed)
         return hits.position[0], hits.normal[0], bool(hits.valid[0])
 
-    def square_directions(self, normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World directions at the centres of an R x R grid over the square of ``normal``'s
-        frame, and their cosines."""
+    def square_directions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """For the chosen pixel's first vertex: (position, world directions at the centres of an
+        R x R grid over its square, their cosines); None if the pixel has no such vertex."""
         from pipeline.directions.frames import to_world
 
+        pos, normal, ok = self.pixel_frame()
+        if not ok:
+            return None
         c = (np.arange(SQUARE_RES) + 0.5) / SQUARE_RES
         u, v = np.meshgrid(c, c, indexing="ij")
         local = np.stack(square_to_local(u.ravel(), v.ravel()), -1)
         world = to_world(local, np.broadcast_to(normal, local.shape))
-        return world, local[:, 2]
+        return pos, world, local[:, 2]
+
+
+def square_image(pdf_solid: Any, cos: np.ndarray) -> np.ndarray:
+    """Solid-angle densities at ``square_directions`` -> the (R, R) density over the square."""
+    p = np.asarray(pdf_solid, np.float64) * np.pi / np.maximum(cos, 1e-12)
+    return p.reshape(SQUARE_RES, SQUARE_RES)
 
 
 def bsdf_square_density(ec: EvalContext) -> np.ndarray | None:
@@ -90,10 +99,10 @@ def bsdf_square_density(ec: EvalContext) -> np.ndarray | None:
     from pipeline.render.firsthit import first_vertex
 
     mi = ec.mi
-    _, normal, ok = ec.pixel_frame()
-    if not ok:
+    q = ec.square_directions()
+    if q is None:
         return None
-    w, cos = ec.square_directions(normal)
+    _, w, cos = q
     n = len(w)
     x, y = ec.pixel
     width, height = ec.size
@@ -105,8 +114,7 @@ def bsdf_square_density(ec: EvalContext) -> np.ndarray | None:
     wd = mi.Vector3f(*(mi.Float(np.ascontiguousarray(w[:, k], np.float32)) for k in range(3)))
     pdf = fv.si.bsdf().pdf(mi.BSDFContext(), fv.si, fv.si.to_local(wd), fv.found)
     dr.eval(pdf)
-    p = np.asarray(pdf, np.float64) * np.pi / np.maximum(cos, 1e-12)
-    return p.reshape(SQUARE_RES, SQUARE_RES)
+    return square_image(pdf, cos)
 
 
 class Method:

@@ -25,21 +25,9 @@ def guided(mi):
 
 
 def _scene(mi, kind: str):
-    d = mi.cornell_box()
-    d["sensor"]["film"].update({"width": RES, "height": RES, "rfilter": {"type": "box"}})
-    if kind == "glossy":
-        d["floor"]["bsdf"] = {"type": "roughconductor", "material": "Au", "alpha": 0.15}
-        d["small-box"]["bsdf"] = {"type": "roughplastic", "alpha": 0.1}
-    elif kind == "mirror":
-        d["back"]["bsdf"] = {"type": "conductor"}
-        d["small-box"]["bsdf"] = {"type": "plastic"}  # delta + diffuse lobes at one vertex
-        d["large-box"]["bsdf"] = {"type": "dielectric"}
-    elif kind == "biglight":  # guide and NEE compete: MIS errors show most here
-        t = mi.ScalarTransform4f()
-        d["light"]["to_world"] = (t.translate([0, 0.99, 0]) @ t.rotate([1, 0, 0], 90)
-                                  @ t.scale([0.8, 0.8, 1]))
-        d["light"]["emitter"]["radiance"]["value"] = [2.0, 1.5, 1.0]
-    return mi.load_dict(d)
+    from tests.eval.test_methods import cornell
+
+    return cornell(mi, kind, RES)
 
 
 def _renders(mi, scene, integrator, seed0: int, k: int = RENDERS, spp: int = SPP) -> np.ndarray:
@@ -97,6 +85,17 @@ def _good_guide(mi, guided, scene):
     to_light /= np.maximum(np.linalg.norm(to_light, axis=1, keepdims=True), 1e-9)
     values = np.maximum(np.einsum("pkc,pc->pk", w, to_light), 0.0) ** 16
     return guided.PixelGuide.from_numpy(LeafDistribution(h, values), normals, 0.5, RES, RES)
+
+
+def test_a_scene_xml_can_name_the_integrator(mi, guided):
+    scene = mi.load_string("""<scene version="3.0.0">
+        <integrator type="guided"><integer name="max_depth" value="4"/></integrator>
+        <sensor type="perspective"><film type="hdrfilm"><integer name="width" value="8"/>
+            <integer name="height" value="8"/></film></sensor>
+        <emitter type="constant"/><shape type="sphere"/></scene>""")
+    assert "GuidedIntegrator" in str(scene.integrator())
+    img = np.asarray(mi.render(scene, spp=4))
+    assert img.shape[:2] == (8, 8) and np.all(np.isfinite(img)) and img.max() > 0
 
 
 def test_load_dict_and_properties(mi, guided):

@@ -68,7 +68,7 @@ def pixel_integrator(mi, guide, alpha=None):
     return integrator
 
 
-def sdtree_integrator(mi, scene, passes: int = 4):
+def sdtree_integrator(mi, scene, passes: int = 4, all_vertices: bool = True):
     from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr
     from pipeline.eval.sdtree.method import SDTreeDirectionGuide, training_pass
     from pipeline.eval.sdtree.tree import SDTree
@@ -76,9 +76,9 @@ def sdtree_integrator(mi, scene, passes: int = 4):
     integrator = mi.load_dict({"type": "guided", "max_depth": DEPTH})
     tree = SDTree.from_scene(scene, c=200.0)
     for k in range(passes):
-        training_pass(mi, scene, integrator, 1 << k, 100 + k, tree)
+        training_pass(mi, scene, integrator, 1 << k, 100 + k, tree, all_vertices)
         tree.refine(k)
-        integrator.set_guide(SDTreeDirectionGuide(SDTreeGuideDr(tree), 0.5))
+        integrator.set_guide(SDTreeDirectionGuide(SDTreeGuideDr(tree), 0.5, all_vertices))
     return integrator, tree
 
 
@@ -94,9 +94,10 @@ def test_guided_methods_are_unbiased(mi, guided, kind):
     samples = pilot_guides(mi, scene, [2], 1, DEPTH, seed=6)[2]
     sd, tree = sdtree_integrator(mi, scene)
     assert tree.n_leaves > 1  # it did learn a spatial structure
+    sd1, _ = sdtree_integrator(mi, scene, all_vertices=False)
     methods = {"oracle-d1": pixel_integrator(mi, guides[1]),
                "oracle-d2": pixel_integrator(mi, guides[2]),
-               "samples": pixel_integrator(mi, samples), "sdtree": sd}
+               "samples": pixel_integrator(mi, samples), "sdtree": sd, "sdtree-first": sd1}
     # 4 methods tested together: Sidak over the methods too (each test has level 1 - 0.99^(1/4)).
     level = 1.0 - 0.99 ** (1 / len(methods))
     for i, (name, integrator) in enumerate(methods.items()):

@@ -1,25 +1,23 @@
-"""The ``sdtree`` evaluation method: practical path guiding (Mueller et al. 2017) at the first
-non-specular vertex, trained online inside the time budget.
+"""The ``sdtree`` evaluation method: practical path guiding (Mueller et al. 2017), trained online
+inside the time budget, guiding every vertex with a smooth BSDF (as Mueller's).
 
 Training (Mueller sec. 5): pass k renders ``2^k`` spp with the guide of the previous passes
-(pass 0: BSDF sampling only, no guide) through the ``guided`` integrator with ``record = True``,
-deposits each camera path's first-vertex sample (position, direction, its mixture pdf, the
+(pass 0: BSDF sampling only, no guide) through the ``guided`` integrator with
+``record = "all"``, deposits every vertex's sample (position, direction, its mixture pdf, the
 luminance of the radiance arriving along it) into the SD-tree and refines it. Passes double
-while the training time plus the next pass (estimated as twice the last) fits in
-``train_fraction`` of the budget; the rest of the budget renders the final image with the last
-guide. The training passes' images are not thrown away (as Mueller 2017 does): every pass is an
-unbiased estimate, so the image is the spp-weighted mean of all passes and the final rounds
+while the training time plus the next pass (estimated as twice the last; passes 0-2 always run)
+fits in ``train_fraction`` of the budget; the rest of the budget renders the final image with
+the last guide. The training passes' images are kept (Mueller 2017 drops them): every pass is
+an unbiased estimate, so the image is the spp-weighted mean of all passes and the final rounds
 (fixed weights keep it unbiased; Mueller 2019 weights by estimated variance). Guide/BSDF
-selection probability 0.5 at every guided vertex (Mueller's fixed mixture; DESIGN.md section 9).
-All of it is timed.
+selection probability 0.5 at every guided vertex (Mueller's fixed mixture; DESIGN.md section
+9). All of it is timed.
 
-What is smaller than Mueller's: the guide is used at the first non-specular vertex only (as every
-method of this harness, so they differ only in the guide); no spatial/directional box filtering
-of the records (nearest leaf); and the spatial split constant ``c`` defaults to 4000 instead of
-12000, because our images have 1-10 % of the pixels of Mueller's and so far fewer records per
-pass. The recorded radiance is the MIS-weighted estimate along the sampled direction (NEE at the
-vertex itself excluded), so light that NEE samples well is partly discounted, as in Mueller's
-implementation.
+What is smaller than Mueller's: no spatial/directional box filtering of the records (nearest
+leaf); the spatial split constant ``c`` defaults to 4000 instead of 12000, because our images
+have 1-10 % of the pixels of Mueller's and so far fewer records per pass. The recorded radiance
+is the MIS-weighted estimate along the sampled direction (NEE at the vertex itself excluded),
+so light that NEE samples well is partly discounted, as in Mueller's implementation.
 """
 
 from __future__ import annotations
@@ -30,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.eval.budget import BudgetRun, render_budget
-from pipeline.eval.methods import SQUARE_RES, EvalContext, Method
+from pipeline.eval.methods import EvalContext, Method, square_image
 from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr
 from pipeline.eval.sdtree.tree import SDTree
 from pipeline.seeds import uint32_seed
@@ -39,13 +37,15 @@ LUMINANCE = (0.2126, 0.7152, 0.0722)
 
 
 class SDTreeDirectionGuide:
-    """The ``DirectionGuide`` of an SD-tree: spatial leaf of the vertex, fixed alpha."""
+    """The ``DirectionGuide`` of an SD-tree: spatial leaf of the vertex, fixed alpha; used at
+    every smooth vertex (``all_vertices``) or at the first one only."""
 
     per_pixel = False
 
-    def __init__(self, tree: SDTreeGuideDr, alpha: float) -> None:
+    def __init__(self, tree: SDTreeGuideDr, alpha: float, all_vertices: bool = True) -> None:
         self.tree = tree
         self.alpha = float(alpha)
+        self.all_vertices = bool(all_vertices)
 
     def at(self, si: Any, pixel: Any, active: Any) -> Any:
         return self.tree.lookup(si.p, active)
@@ -65,19 +65,22 @@ class SDTreeDirectionGuide:
 
 
 def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
-                  tree: SDTree, max_lanes: int = 1 << 20) -> tuple[dict[str, int], np.ndarray]:
-    """Render ``spp`` camera paths per pixel with ``integrator``, record them into ``tree``;
-    return the counts and the pass's image (H, W, 3), pixel = mean of its ``spp`` paths (a box
-    filter, as the evaluation's films)."""
+                  tree: SDTree, all_vertices: bool = True,
+                  max_lanes: int | None = None) -> tuple[dict[str, int], np.ndarray]:
+    """Render ``spp`` camera paths per pixel with ``integrator``, record them (every smooth
+    vertex, or the first) into ``tree``; return the counts and the pass's image (H, W, 3), pixel
+    = mean of its ``spp`` paths (a box filter, as the evaluation's films)."""
     import drjit as dr
 
     sensor = scene.sensors()[0]
     w, h = (int(x) for x in sensor.film().size())
     spp = int(spp)
     total = w * h * spp
+    if max_lanes is None:  # "all" keeps max_depth records per path
+        max_lanes = (1 << 18) if all_vertices else (1 << 20)
     lanes_max = max(spp, max_lanes // spp * spp)  # whole pixels per chunk
     image = np.zeros((w * h, 3), np.float64)
-    integrator.record = True
+    integrator.record = "all" if all_vertices else "first"
     recorded = dropped = 0
     try:
         for k, start in enumerate(range(0, total, lanes_max)):
@@ -119,8 +122,9 @@ class SDTreeMethod(Method):
 
     def __init__(self, alpha: float = 0.5, c: float = 4000.0, rho: float = 0.01,
                  max_dir_depth: int = 6, train_fraction: float = 0.5,
-                 max_spatial_leaves: int = 2048) -> None:
+                 max_spatial_leaves: int = 2048, all_vertices: bool = True) -> None:
         self.alpha, self.c, self.rho = float(alpha), float(c), float(rho)
+        self.all_vertices = bool(all_vertices)
         self.max_dir_depth = int(max_dir_depth)
         self.train_fraction = float(train_fraction)
         self.max_spatial_leaves = int(max_spatial_leaves)
@@ -143,13 +147,15 @@ class SDTreeMethod(Method):
         k = 0
         while True:
             t_train = time.perf_counter() - t_start
-            if t_last is not None and t_train + 2.0 * t_last > self.train_fraction * budget_s:
+            # Passes 0-2 (1, 2, 4 spp) always run: their times include compiling the kernels
+            # and cannot predict the next pass's.
+            if k >= 3 and t_train + 2.0 * t_last > self.train_fraction * budget_s:
                 break
             t0 = time.perf_counter()
-            integrator.set_guide(None if guide is None else SDTreeDirectionGuide(guide,
-                                                                                 self.alpha))
+            integrator.set_guide(None if guide is None else SDTreeDirectionGuide(
+                guide, self.alpha, self.all_vertices))
             info, image = training_pass(mi, ec.scene, integrator, 1 << k,
-                                        uint32_seed(seed, "pass", k), tree)
+                                        uint32_seed(seed, "pass", k), tree, self.all_vertices)
             prior.append((1 << k, image))
             tree.refine(k)
             guide = SDTreeGuideDr(tree)
@@ -157,12 +163,13 @@ class SDTreeMethod(Method):
             passes.append({"spp": 1 << k, "s": round(t_last, 3), "spatial_leaves": tree.n_leaves,
                            **info})
             k += 1
-        integrator.set_guide(SDTreeDirectionGuide(guide, self.alpha))
+        integrator.set_guide(SDTreeDirectionGuide(guide, self.alpha, self.all_vertices))
         self._guide = guide
         run = render_budget(mi, ec.scene, integrator, budget_s, seed, t_start, on_round=on_round)
         run.prior = prior
         run.extra = {"training_passes": len(passes), "training_spp": sum(p["spp"] for p in passes),
-                     "spatial_leaves": tree.n_leaves, "alpha": self.alpha, "passes": passes}
+                     "spatial_leaves": tree.n_leaves, "alpha": self.alpha,
+                     "all_vertices": self.all_vertices, "passes": passes}
         return run
 
     def guide_square(self, ec: EvalContext) -> np.ndarray | None:
@@ -172,15 +179,13 @@ class SDTreeMethod(Method):
         if self._guide is None:
             return None
         mi = ec.mi
-        pos, normal, ok = ec.pixel_frame()
-        if not ok:
+        q = ec.square_directions()
+        if q is None:
             return None
-        w, cos = ec.square_directions(normal)
+        pos, w, cos = q
         n = len(w)
         p = mi.Point3f(*(mi.Float(np.full(n, pos[i], np.float32)) for i in range(3)))
         d = mi.Vector3f(*(mi.Float(np.ascontiguousarray(w[:, i], np.float32)) for i in range(3)))
-        leaf = self._guide.lookup(p, True)
-        pdf = self._guide.pdf(leaf, d, True)
+        pdf = self._guide.pdf(self._guide.lookup(p, True), d, True)
         dr.eval(pdf)
-        sq = np.asarray(pdf, np.float64) * np.pi / np.maximum(cos, 1e-12)
-        return sq.reshape(SQUARE_RES, SQUARE_RES)
+        return square_image(pdf, cos)
