@@ -23,5 +23,5 @@ eval:                       # the equal-time table of the closing note of issue 
     - ../../shared/scenes/sponza/scene.xml
     - ../../shared/scenes/living-room/scene.xml
   width: 80
-  reference_spp: 16384
+  reference_spp: 65536
   budgets: [5, 15, 30]

@@ -81,16 +81,26 @@ class SDTreeGuideDr:
 
     def lookup(self, p, active=True):
         """Spatial leaf id (mi.UInt32) of each mi.Point3f; points outside the box go to the leaf
-        that the point clamped into the box would (the descent only compares with splits)."""
+        that the point clamped into the box would (the descent only compares with splits).
+
+        The descent is a symbolic loop, not one unrolled step per tree level: the kernel is the
+        same whatever the tree's depth, so a guide refined between training passes does not
+        recompile the renderer's kernels (about a second each on 2 cores)."""
         dr, mi = self._dr, self._mi
-        node = dr.zeros(mi.UInt32, dr.width(p))
-        for _ in range(self.depth):
-            ax = dr.gather(mi.Int32, self.axis, node, active)
-            sp = dr.gather(mi.Float, self.split, node, active)
-            first = dr.gather(mi.UInt32, self.child, node, active)
+        axis, split, child = self.axis, self.split, self.child
+
+        def body(node, p):
+            ax = dr.gather(mi.Int32, axis, node)
+            sp = dr.gather(mi.Float, split, node)
+            first = dr.gather(mi.UInt32, child, node)
             coord = dr.select(ax == 0, p.x, dr.select(ax == 1, p.y, p.z))
             nxt = first + dr.select(coord < sp, mi.UInt32(0), mi.UInt32(1))
-            node = dr.select(ax >= 0, nxt, node)
+            return dr.select(ax >= 0, nxt, node), p
+
+        node, _ = dr.while_loop(
+            state=(dr.zeros(mi.UInt32, dr.width(p)), p),
+            cond=lambda node, p: dr.gather(mi.Int32, axis, node) >= 0,
+            body=body, labels=("node", "p"), label="sdtree-lookup")
         return dr.gather(mi.UInt32, self.leaf_id, node, active)
 
     def sample_square(self, leaf, s1, s2, active=True):

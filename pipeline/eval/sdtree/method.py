@@ -76,8 +76,8 @@ def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
     w, h = (int(x) for x in sensor.film().size())
     spp = int(spp)
     total = w * h * spp
-    if max_lanes is None:  # "all" keeps max_depth records per path
-        max_lanes = (1 << 18) if all_vertices else (1 << 20)
+    if max_lanes is None:  # fewer, larger calls: tracing the integrator costs ~0.2 s a call
+        max_lanes = 1 << 20
     lanes_max = max(spp, max_lanes // spp * spp)  # whole pixels per chunk
     image = np.zeros((w * h, 3), np.float64)
     integrator.record = "all" if all_vertices else "first"
