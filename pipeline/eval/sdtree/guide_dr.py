@@ -51,7 +51,8 @@ def square_to_dir_dr(uv):
 class SDTreeGuideDr:
     """Dr.Jit tables of an SDTree's sampling distributions: lookup, sample and pdf per lane."""
 
-    def __init__(self, tree: SDTree, resolution: int | None = None) -> None:
+    def __init__(self, tree: SDTree, resolution: int | None = None,
+                 min_samples: int = 64) -> None:
         import drjit as dr
         import mitsuba as mi
 
@@ -78,6 +79,10 @@ class SDTreeGuideDr:
         self.split = mi.Float(tree.split)
         self.child = mi.UInt32(np.maximum(tree.child, 0).astype(np.uint32))
         self.leaf_id = mi.UInt32(np.maximum(tree.leaf_id, 0).astype(np.uint32))
+        self.trained = np.array([(not t.is_uniform) and t.n_samples >= min_samples
+                                 for t in tree.sampling], dtype=bool)
+        """Per leaf: its sampling distribution was learned from at least ``min_samples`` records
+        (an untrained leaf is uniform over the sphere: half of it below any surface)."""
 
     def lookup(self, p, active=True):
         """Spatial leaf id (mi.UInt32) of each mi.Point3f; points outside the box go to the leaf

@@ -11,7 +11,8 @@ the last guide. The training passes' images are kept (Mueller 2017 drops them): 
 an unbiased estimate, so the image is the spp-weighted mean of all passes and the final rounds
 (fixed weights keep it unbiased; Mueller 2019 weights by estimated variance). Guide/BSDF
 selection probability 0.5 at every guided vertex (Mueller's fixed mixture; DESIGN.md section
-9). All of it is timed.
+9), except in spatial leaves not trained yet (fewer than 64 records), where a uniform sphere
+would only double the BSDF weights: alpha 0 there. All of it is timed.
 
 What is smaller than Mueller's: no spatial/directional box filtering of the records (nearest
 leaf); the spatial split constant ``c`` defaults to 4000 instead of 12000, because our images
@@ -37,15 +38,19 @@ LUMINANCE = (0.2126, 0.7152, 0.0722)
 
 
 class SDTreeDirectionGuide:
-    """The ``DirectionGuide`` of an SD-tree: spatial leaf of the vertex, fixed alpha; used at
-    every smooth vertex (``all_vertices``) or at the first one only."""
+    """The ``DirectionGuide`` of an SD-tree: spatial leaf of the vertex, fixed alpha in the
+    leaves whose distribution was learned (0 in untrained, uniform ones); used at every smooth
+    vertex (``all_vertices``) or at the first one only."""
 
     per_pixel = False
 
     def __init__(self, tree: SDTreeGuideDr, alpha: float, all_vertices: bool = True) -> None:
+        import mitsuba as mi
+
         self.tree = tree
         self.alpha = float(alpha)
         self.all_vertices = bool(all_vertices)
+        self.leaf_alpha = mi.Float(np.where(tree.trained, self.alpha, 0.0).astype(np.float32))
 
     def at(self, si: Any, pixel: Any, active: Any) -> Any:
         return self.tree.lookup(si.p, active)
@@ -54,7 +59,7 @@ class SDTreeDirectionGuide:
         import drjit as dr
         import mitsuba as mi
 
-        return dr.select(active, mi.Float(self.alpha), 0.0)
+        return dr.gather(mi.Float, self.leaf_alpha, ctx, active)
 
     def sample(self, ctx: Any, s1: Any, s2: Any, active: Any) -> Any:
         d, _ = self.tree.sample(ctx, s1, s2, active)
