@@ -32,7 +32,9 @@ per-lane context, ``alpha``, ``sample`` and ``pdf`` (solid angle, world directio
 selection probability ``alpha`` is per lane: 0 switches the guide off there.
 
 A guide whose ``all_vertices`` is True (the SD-tree, as Mueller et al. use it) is used at every
-vertex with a smooth BSDF, not only the first.
+vertex with a smooth BSDF, not only the first; one whose ``diffuse_only`` is True only where the
+BSDF has a diffuse lobe (a radiance-only guide loses to BSDF sampling on glossy lobes, DESIGN.md
+section 7, and there it lengthens the tails of caustic paths).
 
 With ``record = True`` (or ``"first"``) the integrator keeps, per camera path, what an online
 guide learns from (``self.records`` after ``sample``): the first non-specular vertex, the
@@ -234,6 +236,7 @@ def _integrator_class() -> type:
             n_lanes = dr.width(ray.o)
             depth_cap = max(1, int(self.max_depth)) if self.max_depth > 0 else 64
             self._call = {"all_vertices": all_v, "record_all": record_all,
+                          "diffuse_only": guided and bool(getattr(g, "diffuse_only", False)),
                           "lane": dr.arange(mi.UInt32, n_lanes), "depth_cap": depth_cap}
             if record_all:
                 m = n_lanes * depth_cap
@@ -325,6 +328,8 @@ def _integrator_class() -> type:
                 first = on_chain & anyv
             on_chain = on_chain & ~smooth
             where = anyv if call["all_vertices"] else first
+            if call["diffuse_only"]:  # purely glossy lobes: BSDF sampling already does better
+                where &= mi.has_flag(bsdf.flags(), mi.BSDFFlags.Diffuse)
             g_here = mi.Bool(False)
             a_here = mi.Float(0.0)
             gctx = None

@@ -12,7 +12,10 @@ an unbiased estimate, so the image is the spp-weighted mean of all passes and th
 (fixed weights keep it unbiased; Mueller 2019 weights by estimated variance). Guide/BSDF
 selection probability 0.5 at every guided vertex (Mueller's fixed mixture; DESIGN.md section
 9), except in spatial leaves not trained yet (fewer than 64 records), where a uniform sphere
-would only double the BSDF weights: alpha 0 there. All of it is timed.
+would only double the BSDF weights, and at vertices whose BSDF has no diffuse lobe (rough metal,
+rough glass: BSDF sampling follows those lobes better than a radiance guide, and halving it there
+made sun caustics through rough glass in the torus scene rarer and heavier, failing the
+unbiasedness test): alpha 0 there. All of it is timed.
 
 What is smaller than Mueller's: no spatial/directional box filtering of the records (nearest
 leaf); the spatial split constant ``c`` defaults to 4000 instead of 12000, because our images
@@ -44,12 +47,14 @@ class SDTreeDirectionGuide:
 
     per_pixel = False
 
-    def __init__(self, tree: SDTreeGuideDr, alpha: float, all_vertices: bool = True) -> None:
+    def __init__(self, tree: SDTreeGuideDr, alpha: float, all_vertices: bool = True,
+                 diffuse_only: bool = True) -> None:
         import mitsuba as mi
 
         self.tree = tree
         self.alpha = float(alpha)
         self.all_vertices = bool(all_vertices)
+        self.diffuse_only = bool(diffuse_only)
         self.leaf_alpha = mi.Float(np.where(tree.trained, self.alpha, 0.0).astype(np.float32))
 
     def at(self, si: Any, pixel: Any, active: Any) -> Any:
