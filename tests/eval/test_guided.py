@@ -90,7 +90,9 @@ def _good_guide(mi, guided, scene):
 def test_a_scene_xml_can_name_the_integrator(mi, guided):
     scene = mi.load_string("""<scene version="3.0.0">
         <integrator type="guided"><integer name="max_depth" value="4"/></integrator>
-        <sensor type="perspective"><film type="hdrfilm"><integer name="width" value="8"/>
+        <sensor type="perspective"><transform name="to_world">
+            <lookat origin="0, 0, 4" target="0, 0, 0" up="0, 1, 0"/></transform>
+            <film type="hdrfilm"><integer name="width" value="8"/>
             <integer name="height" value="8"/></film></sensor>
         <emitter type="constant"/><shape type="sphere"/></scene>""")
     assert "GuidedIntegrator" in str(scene.integrator())
