@@ -16,7 +16,7 @@ density over the pixel's square (u rows, v columns) for the report.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -45,7 +45,6 @@ class EvalContext:
     samples_depth: int = 2
     samples_spl: int = 2
     alpha_max: float = 0.8
-    sdtree: dict[str, Any] = field(default_factory=dict)
     _oracle: dict[int, PilotGuide] | None = None
     oracle_s: float = 0.0
 

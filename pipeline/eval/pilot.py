@@ -44,11 +44,11 @@ from pipeline.directions.blocks import blocks_per_axis
 from pipeline.directions.guiding import DEFAULT_FLOOR, LeafDistribution, leaf_probabilities
 from pipeline.directions.hierarchy import Hierarchy
 from pipeline.directions.square import local_to_square, square_to_local
+from pipeline.eval.metrics import luminance
 from pipeline.render.firsthit import first_vertex
 from pipeline.render.tracer import IncidentRadianceTracer
 from pipeline.seeds import uint32_seed
 
-LUMINANCE = (0.2126, 0.7152, 0.0722)
 ALPHA_GRID = np.round(np.arange(0.0, 0.951, 0.05), 2)
 
 
@@ -142,7 +142,6 @@ def _target(mi: Any, scene: Any, tracer: IncidentRadianceTracer, si: Any, nl: An
     """The guide target T(w) (luminance) of each lane; see the module docstring."""
     import drjit as dr
 
-    lum = [float(x) for x in LUMINANCE]
     radiance = tracer.radiance(si.p, nl, w, active, sampler)
     si2 = scene.ray_intersect(si.spawn_ray(w), active)
     emitter = si2.emitter(scene, active)
@@ -153,8 +152,7 @@ def _target(mi: Any, scene: Any, tracer: IncidentRadianceTracer, si: Any, nl: An
     w_b = dr.select(dr.isfinite(w_b), w_b, 0.0)
     w_b = dr.select(dr.isinf(p_b), 1.0, w_b)  # a delta lobe: only BSDF sampling finds the light
     ind = radiance - l_dir
-    t = (ind[0] * lum[0] + ind[1] * lum[1] + ind[2] * lum[2]) + w_b * (
-        l_dir[0] * lum[0] + l_dir[1] * lum[1] + l_dir[2] * lum[2])
+    t = luminance(ind) + w_b * luminance(l_dir)
     return dr.select(active & dr.isfinite(t), dr.maximum(t, 0.0), 0.0)
 
 
@@ -182,7 +180,6 @@ def pilot_guides(mi: Any, scene: Any, depths: list[int], spl: int, max_depth: in
     gain = {d: np.ones(p_total) for d in depths}
     normals = np.tile(np.array([0.0, 0.0, 1.0], np.float32), (p_total, 1))
     valid = np.zeros(p_total, bool)
-    lum = [float(x) for x in LUMINANCE]
     ctx = mi.BSDFContext()
     rays = 0
     for k, start in enumerate(range(0, p_total, chunk)):
@@ -215,7 +212,7 @@ def pilot_guides(mi: Any, scene: Any, depths: list[int], spl: int, max_depth: in
         bsdf = si.bsdf()
         wl = si.to_local(w)
         f, p_b = bsdf.eval_pdf(ctx, si, wl, active)
-        f_lum = dr.select(active, f[0] * lum[0] + f[1] * lum[1] + f[2] * lum[2], 0.0)
+        f_lum = dr.select(active, luminance(f), 0.0)
         t_lum = _target(mi, scene, tracer, si, nl, w, p_b, active, sampler)
         q = dr.select(active, cos_n / dr.pi, 0.0)
         dr.eval(t_lum, f_lum, p_b, q, dr.count(active))
@@ -235,9 +232,8 @@ def pilot_guides(mi: Any, scene: Any, depths: list[int], spl: int, max_depth: in
         is_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
         smooth_b = ok_b & ~is_delta
         fb, pbb = bsdf_b.eval_pdf(ctx, si_b, bs.wo, smooth_b)
-        fb_lum = dr.select(smooth_b, fb[0] * lum[0] + fb[1] * lum[1] + fb[2] * lum[2], 0.0)
-        bw_lum = dr.select(ok_b & is_delta, bw[0] * lum[0] + bw[1] * lum[1] + bw[2] * lum[2],
-                           0.0)
+        fb_lum = dr.select(smooth_b, luminance(fb), 0.0)
+        bw_lum = dr.select(ok_b & is_delta, luminance(bw), 0.0)
         tb = _target(mi, scene, tracer, si_b, nl_b, wb, dr.select(is_delta, dr.inf, pbb),
                      ok_b, sampler)
         loc_b = mi.Frame3f(nl_b).to_local(wb)

@@ -35,12 +35,14 @@ def reference_key(scene_xml: Path, files: list[Path], resolution: tuple[int, int
 
 def reference_rounds(mi: Any, scene: Any, spp: int, max_depth: int, seed: int,
                      cache: Path | None, key: str, rounds: int = 16,
-                     on_round: Callable[[int], None] | None = None) -> tuple[np.ndarray, bool]:
-    """(rounds (K, H, W, 3) float32, from_cache). ``spp`` is split into ``rounds`` rounds."""
+                     on_round: Callable[[int], None] | None = None
+                     ) -> tuple[np.ndarray, int, bool]:
+    """(rounds (K, H, W, 3) float32, spp per round, from_cache). ``spp`` is split into
+    ``rounds`` rounds."""
     path = Path(cache) / f"{key}.npz" if cache is not None else None
     if path is not None and path.is_file():
         with np.load(path) as z:
-            return z["rounds"], True
+            return z["rounds"], int(z["spp_round"]), True
     integrator = mi.load_dict({"type": "path", "max_depth": int(max_depth)})
     per = max(1, int(spp) // rounds)
     out = []
@@ -53,4 +55,4 @@ def reference_rounds(mi: Any, scene: Any, spp: int, max_depth: int, seed: int,
         buf = io.BytesIO()
         np.savez_compressed(buf, rounds=arr, spp_round=per)
         atomic_write_bytes(path, buf.getvalue())
-    return arr, False
+    return arr, per, False

@@ -143,14 +143,14 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
 
     t0 = time.perf_counter()
     with tqdm(total=16, desc="reference", unit="round", disable=not o.progress) as bar:
-        ref_rounds, cached = reference_rounds(
+        ref_rounds, ref_spp_round, cached = reference_rounds(
             mi, scene, o.reference_spp, o.max_depth, uint32_seed(o.seed, "reference"), cache, key,
             on_round=lambda k: bar.update(1))
         bar.update(16 - bar.n)
     ref = metrics.Rounds(ref_rounds)
     ref_mean = ref.mean
     ref_result = report.ReferenceResult(
-        spp=int(ref_rounds.shape[0] * max(1, o.reference_spp // 16)),
+        spp=int(ref_rounds.shape[0] * ref_spp_round),
         rmse_estimate=metrics.rmse_estimate(ref),
         extra={"rounds": int(ref_rounds.shape[0]), "cached": cached, "cache_key": key,
                "time_s": time.perf_counter() - t0 if not cached else None})

@@ -33,11 +33,10 @@ import numpy as np
 
 from pipeline.eval.budget import BudgetRun, render_budget
 from pipeline.eval.methods import EvalContext, Method, square_image
+from pipeline.eval.metrics import luminance
 from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr
 from pipeline.eval.sdtree.tree import SDTree
 from pipeline.seeds import uint32_seed
-
-LUMINANCE = (0.2126, 0.7152, 0.0722)
 
 
 class SDTreeDirectionGuide:
@@ -108,7 +107,7 @@ def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
                                            mi.Bool(True))
             r = integrator.records
             li = r["li"]
-            lum = li[0] * LUMINANCE[0] + li[1] * LUMINANCE[1] + li[2] * LUMINANCE[2]
+            lum = luminance(li)
             px = dr.block_sum(L, spp) / spp
             dr.eval(r["p"], r["wo"], r["pdf"], lum, r["valid"], px)
             p0 = start // spp
