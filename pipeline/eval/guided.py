@@ -263,6 +263,11 @@ def _integrator_class() -> type:
                 mi.Spectrum(0.0), mi.Bool(False),
             )
             state = self._bounce(scene, sampler, pixel, guided, record, *state)
+            if record_all:
+                # The first bounce's scatters make the buffers dirty, and a symbolic loop that
+                # scatters into dirty buffers evaluates them first: evaluate the first bounce's
+                # state in that same kernel, or the loop's kernel traces the bounce again.
+                dr.eval(sampler, *state)
 
             def body(smp: Any, *s: Any) -> tuple:
                 return (smp, *self._bounce(scene, smp, pixel, guided and deeper,
@@ -285,6 +290,9 @@ def _integrator_class() -> type:
             self.records = None
             if record_all:
                 b = self._call["buf"]
+                # One kernel for the loop, its scatters and L: a gather from an unevaluated L
+                # would replay the whole path once per channel (4 megakernels, measured).
+                dr.eval(L, valid_ray)
                 entry = dr.arange(mi.UInt32, n_lanes * depth_cap)
                 l_end = dr.gather(mi.Spectrum, L, entry // depth_cap)
                 ok = (b["ok"] > 0) & (dr.max(b["beta"]) > 0.0)

@@ -326,6 +326,53 @@ def test_lookup_agrees_with_numpy(mi, guide_dr):
                   >= llo[leaf_np[on]][np.arange(20_000), tree.axis[nodes]])
 
 
+def test_device_binning_equals_numpy_record(mi):
+    """``record_dr.deposit`` (per-cell atomic sums on the device) gives ``SDTree.record``'s
+    energies, counts and drops, on a refined tree with deep DTrees and invalid records."""
+    import drjit as dr
+
+    from pipeline.eval.sdtree.guide_dr import SpatialTreeDr
+    from pipeline.eval.sdtree.record_dr import deposit
+
+    rng = np.random.default_rng(21)
+
+    def records(n):
+        pos, d, rad, pdf = _records(rng, n)
+        d[: n // 2] = d[: n // 2] * 0.05 + [0.0, 0.0, 1.0]  # a lobe: DTrees refine to depth 6
+        d[: n // 2] /= np.linalg.norm(d[: n // 2], axis=1, keepdims=True)
+        rad[: n // 4] *= 50.0
+        bad = rng.choice(n, 40, replace=False)
+        pos[bad[:10], 0] = np.nan
+        rad[bad[10:20]] = -1.0
+        pdf[bad[20:30]] = 0.0
+        d[bad[30:]] = 0.0
+        return pos.astype(np.float32), d.astype(np.float32), rad.astype(np.float32), pdf
+
+    a = SDTree([0, 0, 0], [1, 1, 1], c=500.0)
+    b = SDTree([0, 0, 0], [1, 1, 1], c=500.0)
+    for it in range(3):
+        pos, d, rad, pdf = records(20_000)
+        valid = rng.random(pos.shape[0]) < 0.9
+        dropped_np = a.record(pos[valid], d[valid], rad[valid], pdf[valid])
+        rec, dropped = deposit(b, SpatialTreeDr(b), mi.Point3f(*pos.T), mi.Vector3f(*d.T),
+                               mi.Float(rad), mi.Float(pdf.astype(np.float32)),
+                               mi.Bool(valid))
+        assert dropped == dropped_np > 0
+        assert rec == int(valid.sum()) - dropped
+        np.testing.assert_array_equal(b.sample_counts, a.sample_counts)
+        for ta, tb in zip(a.building, b.building, strict=True):
+            np.testing.assert_allclose(tb.energy, ta.energy, rtol=2e-4, atol=1e-6)
+        a.refine(it)
+        b.refine(it)
+        assert b.n_leaves == a.n_leaves > 1
+    assert max(t.max_depth for t in b.sampling) == 6
+    np.testing.assert_allclose(b.to_grids(), a.to_grids(), rtol=1e-3, atol=1e-9)
+    dr.sync_thread()
+    with pytest.raises(ValueError):
+        deposit(a, SpatialTreeDr(SDTree([0, 0, 0], [1, 1, 1])), mi.Point3f(0.5),
+                mi.Vector3f(0, 0, 1), mi.Float(1.0), mi.Float(1.0), mi.Bool(True))
+
+
 # -- the Dr.Jit guide ------------------------------------------------------------------------------
 
 

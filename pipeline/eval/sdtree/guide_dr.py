@@ -48,6 +48,57 @@ def square_to_dir_dr(uv):
     return mi.Vector3f(r * c, r * s, z)
 
 
+def cell_of_dr(d, res: int):
+    """Cell (mi.UInt32 ``iu * res + iv``) of the res x res grid over the square of world unit
+    directions."""
+    import drjit as dr
+    import mitsuba as mi
+
+    uv = dir_to_square_dr(d)
+    iu = dr.minimum(mi.UInt32(uv.x * res), res - 1)
+    iv = dr.minimum(mi.UInt32(uv.y * res), res - 1)
+    return iu * res + iv
+
+
+class SpatialTreeDr:
+    """Dr.Jit tables of an SDTree's spatial binary tree: the leaf of a position, per lane."""
+
+    def __init__(self, tree: SDTree) -> None:
+        import drjit as dr
+        import mitsuba as mi
+
+        self._dr, self._mi = dr, mi
+        self.n_leaves = tree.n_leaves
+        self.axis = mi.Int32(tree.axis)
+        self.split = mi.Float(tree.split)
+        self.child = mi.UInt32(np.maximum(tree.child, 0).astype(np.uint32))
+        self.leaf_id = mi.UInt32(np.maximum(tree.leaf_id, 0).astype(np.uint32))
+
+    def lookup(self, p, active=True):
+        """Spatial leaf id (mi.UInt32) of each mi.Point3f; points outside the box go to the leaf
+        that the point clamped into the box would (the descent only compares with splits).
+
+        The descent is a symbolic loop, not one unrolled step per tree level: the kernel is the
+        same whatever the tree's depth, so a guide refined between training passes does not
+        recompile the renderer's kernels (about a second each on 2 cores)."""
+        dr, mi = self._dr, self._mi
+        axis, split, child = self.axis, self.split, self.child
+
+        def body(node, p):
+            ax = dr.gather(mi.Int32, axis, node)
+            sp = dr.gather(mi.Float, split, node)
+            first = dr.gather(mi.UInt32, child, node)
+            coord = dr.select(ax == 0, p.x, dr.select(ax == 1, p.y, p.z))
+            nxt = first + dr.select(coord < sp, mi.UInt32(0), mi.UInt32(1))
+            return dr.select(ax >= 0, nxt, node), p
+
+        node, _ = dr.while_loop(
+            state=(dr.zeros(mi.UInt32, dr.width(p)), p),
+            cond=lambda node, p: dr.gather(mi.Int32, axis, node) >= 0,
+            body=body, labels=("node", "p"), label="sdtree-lookup")
+        return dr.gather(mi.UInt32, self.leaf_id, node, active)
+
+
 class SDTreeGuideDr:
     """Dr.Jit tables of an SDTree's sampling distributions: lookup, sample and pdf per lane."""
 
@@ -75,38 +126,15 @@ class SDTreeGuideDr:
         self.cell_lo = mi.Float(edges[:-1].astype(np.float32))
         # Largest float32 inside each cell: lo + s * size can round up onto the next cell's edge.
         self.cell_hi = mi.Float(np.nextafter(edges[1:].astype(np.float32), np.float32(0.0)))
-        self.axis = mi.Int32(tree.axis)
-        self.split = mi.Float(tree.split)
-        self.child = mi.UInt32(np.maximum(tree.child, 0).astype(np.uint32))
-        self.leaf_id = mi.UInt32(np.maximum(tree.leaf_id, 0).astype(np.uint32))
+        self.spatial = SpatialTreeDr(tree)
         self.trained = np.array([(not t.is_uniform) and t.n_samples >= min_samples
                                  for t in tree.sampling], dtype=bool)
         """Per leaf: its sampling distribution was learned from at least ``min_samples`` records
         (an untrained leaf is uniform over the sphere: half of it below any surface)."""
 
     def lookup(self, p, active=True):
-        """Spatial leaf id (mi.UInt32) of each mi.Point3f; points outside the box go to the leaf
-        that the point clamped into the box would (the descent only compares with splits).
-
-        The descent is a symbolic loop, not one unrolled step per tree level: the kernel is the
-        same whatever the tree's depth, so a guide refined between training passes does not
-        recompile the renderer's kernels (about a second each on 2 cores)."""
-        dr, mi = self._dr, self._mi
-        axis, split, child = self.axis, self.split, self.child
-
-        def body(node, p):
-            ax = dr.gather(mi.Int32, axis, node)
-            sp = dr.gather(mi.Float, split, node)
-            first = dr.gather(mi.UInt32, child, node)
-            coord = dr.select(ax == 0, p.x, dr.select(ax == 1, p.y, p.z))
-            nxt = first + dr.select(coord < sp, mi.UInt32(0), mi.UInt32(1))
-            return dr.select(ax >= 0, nxt, node), p
-
-        node, _ = dr.while_loop(
-            state=(dr.zeros(mi.UInt32, dr.width(p)), p),
-            cond=lambda node, p: dr.gather(mi.Int32, axis, node) >= 0,
-            body=body, labels=("node", "p"), label="sdtree-lookup")
-        return dr.gather(mi.UInt32, self.leaf_id, node, active)
+        """Spatial leaf id (mi.UInt32) of each mi.Point3f (``SpatialTreeDr.lookup``)."""
+        return self.spatial.lookup(p, active)
 
     def sample_square(self, leaf, s1, s2, active=True):
         """(UInt32 leaf, Float, Point2f) -> (Point2f uv, UInt32 cell k = iu * res + iv)."""
@@ -135,12 +163,7 @@ class SDTreeGuideDr:
 
     def cell_of(self, d):
         """Grid cell (UInt32 ``iu * res + iv``) of world directions."""
-        dr, mi = self._dr, self._mi
-        uv = dir_to_square_dr(d)
-        res = self.resolution
-        iu = dr.minimum(mi.UInt32(uv.x * res), res - 1)
-        iv = dr.minimum(mi.UInt32(uv.y * res), res - 1)
-        return iu * res + iv
+        return cell_of_dr(d, self.resolution)
 
     def pdf(self, leaf, d, active=True):
         """Solid-angle pdf (mi.Float) of the leaf's guide at world direction d (0 if inactive)."""

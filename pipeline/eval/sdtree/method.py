@@ -34,7 +34,8 @@ import numpy as np
 from pipeline.eval.budget import BudgetRun, render_budget
 from pipeline.eval.methods import EvalContext, Method, square_image
 from pipeline.eval.metrics import luminance
-from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr
+from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr, SpatialTreeDr
+from pipeline.eval.sdtree.record_dr import deposit
 from pipeline.eval.sdtree.tree import SDTree
 from pipeline.seeds import uint32_seed
 
@@ -77,25 +78,31 @@ def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
                   tree: SDTree, all_vertices: bool = True,
                   max_lanes: int | None = None) -> tuple[dict[str, int], np.ndarray]:
     """Render ``spp`` camera paths per pixel with ``integrator``, record them (every smooth
-    vertex, or the first) into ``tree``; return the counts and the pass's image (H, W, 3), pixel
-    = mean of its ``spp`` paths (a box filter, as the evaluation's films)."""
+    vertex, or the first) into ``tree`` (binned on the device, ``record_dr``); return the counts
+    (recorded, dropped) and the pass's image (H, W, 3), pixel = mean of its ``spp`` paths (a box
+    filter, as the evaluation's films)."""
     import drjit as dr
 
     sensor = scene.sensors()[0]
     w, h = (int(x) for x in sensor.film().size())
     spp = int(spp)
     total = w * h * spp
-    if max_lanes is None:  # fewer, larger calls: tracing the integrator costs ~0.2 s a call
-        max_lanes = 1 << 20
+    if max_lanes is None:
+        # Tracing the integrator costs ~0.03 s a call, and a chunk's vertex records take ~450
+        # bytes a lane: 2**18 lanes was the fastest of 2**16, 2**18 and 2**20 (sponza, 80 px).
+        max_lanes = 1 << 18
     lanes_max = max(spp, max_lanes // spp * spp)  # whole pixels per chunk
     image = np.zeros((w * h, 3), np.float64)
+    spatial = SpatialTreeDr(tree)
     integrator.record = "all" if all_vertices else "first"
     recorded = dropped = 0
     try:
         for k, start in enumerate(range(0, total, lanes_max)):
             n = min(lanes_max, total - start)
-            idx = dr.arange(mi.UInt32, start, start + n)
-            pix = idx // int(spp)
+            # Opaque: literals would be compiled into the kernel, one megakernel per pass's spp
+            # and chunk (2-7 s each on 2 cores, measured).
+            idx = dr.arange(mi.UInt32, n) + dr.opaque(mi.UInt32, start)
+            pix = idx // dr.opaque(mi.UInt32, spp)
             sampler = mi.load_dict({"type": "independent"})
             sampler.seed(uint32_seed(seed, "sdtree-pass", k), n)
             fx = (mi.Float(pix % w) + sampler.next_1d()) / w
@@ -106,19 +113,15 @@ def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
             L, _, _, _ = integrator.sample(dr.ADMode.Primal, scene, sampler, ray, None, None,
                                            mi.Bool(True))
             r = integrator.records
-            li = r["li"]
-            lum = luminance(li)
+            if not all_vertices:  # one kernel for the path, its records and L
+                dr.eval(L, *r.values())
             px = dr.block_sum(L, spp) / spp
-            dr.eval(r["p"], r["wo"], r["pdf"], lum, r["valid"], px)
+            rec, drop = deposit(tree, spatial, r["p"], r["wo"], luminance(r["li"]), r["pdf"],
+                                r["valid"])
             p0 = start // spp
             image[p0:p0 + n // spp] = np.stack([np.asarray(px[i]) for i in range(3)], -1)
-            ok = np.asarray(r["valid"]).astype(bool)
-            pos = np.stack([np.asarray(r["p"][i]) for i in range(3)], -1)[ok]
-            wo = np.stack([np.asarray(r["wo"][i]) for i in range(3)], -1)[ok]
-            pdf = np.asarray(r["pdf"])[ok]
-            rad = np.asarray(lum)[ok]
-            dropped += tree.record(pos, wo, rad, pdf)
-            recorded += int(ok.sum())
+            recorded += rec
+            dropped += drop
     finally:
         integrator.record = False
         integrator.records = None

@@ -178,6 +178,21 @@ class DTree:
         self.n_samples += int(weight.shape[0])
         self.total_weight += float(weight.sum())
 
+    def record_cells(self, energy: np.ndarray, n_samples: int) -> None:
+        """Add a (res, res) grid of energies over the cells ``[iu, iv]`` of the square (``res``
+        a power of two with ``4**-depth`` cells no smaller than any leaf: each leaf is a union of
+        cells), as ``record`` would add the samples that made it; ``n_samples`` of them."""
+        energy = np.asarray(energy, dtype=np.float64)
+        res = energy.shape[0]
+        if energy.shape != (res, res) or self.max_depth > _log2(res):
+            raise ValueError(f"record_cells: grid {energy.shape} finer than the tree's depth "
+                             f"{self.max_depth} expected")
+        c = (np.arange(res) + 0.5) / res
+        leaf = self.leaf_of(*np.meshgrid(c, c, indexing="ij"))
+        self.energy += np.bincount(leaf.ravel(), weights=energy.ravel(), minlength=self.n_nodes)
+        self.n_samples += int(n_samples)
+        self.total_weight += float(energy.sum())
+
     def rebuilt(self, rho: float = 0.01, max_depth: int = 6) -> DTree:
         """New structure refined from this tree's energies (Mueller 2017, sec. 5.2), zero energy.
 
@@ -376,6 +391,21 @@ class SDTree:
             sel = order[start[i]:start[i + 1]]
             self.building[i].record(u[sel], v[sel], w[sel])
         return dropped
+
+    def record_grids(self, energy: np.ndarray, counts: np.ndarray, dropped: int = 0) -> None:
+        """Deposit a pass's records already binned per leaf (``record_dr.deposit``): ``energy``
+        (n_leaves, res, res) sums of ``radiance / pdf`` over the grid cells at res =
+        ``2**max_dir_depth``, ``counts`` (n_leaves,) samples per leaf, ``dropped`` rejected
+        samples. The same DTree energies as ``record`` of those samples (up to float32 sums)."""
+        energy = np.asarray(energy, dtype=np.float64)
+        counts = np.asarray(counts).astype(np.int64).ravel()
+        res = 1 << self.max_dir_depth
+        if energy.shape != (self.n_leaves, res, res) or counts.shape != (self.n_leaves,):
+            raise ValueError(f"record_grids: energy {energy.shape}, counts {counts.shape} for "
+                             f"{self.n_leaves} leaves at {res} x {res}")
+        for i in np.flatnonzero(counts):
+            self.building[i].record_cells(energy[i], int(counts[i]))
+        self.n_dropped += int(dropped)
 
     def refine(self, iteration: int) -> None:
         """End of training pass ``iteration``: split spatial leaves, then rebuild the DTrees."""
