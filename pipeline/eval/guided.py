@@ -42,7 +42,11 @@ direction sampled there, its mixture pdf and the radiance estimate arriving alon
 ``L_in = (L_end - L_vertex) / (beta * weight)`` (the MIS-weighted emitter hit and everything
 beyond; NEE at the vertex itself is not part of it, so what NEE samples well counts only through
 its MIS weight). ``record = "all"`` keeps the same for every vertex of every path
-(``max_depth`` entries per path, ``valid`` marks the real ones).
+(``max_depth`` entries per path, ``valid`` marks the real ones), and with it what a learned
+selection probability needs: ``contrib = L_end - L_vertex``, what the direction sampled at the
+vertex added to the pixel's sample, the guide's and the BSDF's pdfs of the direction ``pg``,
+``pb``, and flags ``eligible`` (the guide could guide there: ``pg`` is its pdf even where its
+alpha is 0) and ``glossy`` (the BSDF has a glossy lobe).
 
 Cost: the first bounce is peeled off the loop and carries the guide's work; the loop body
 carries it too only when the scene has delta-only BSDFs (a chain can put the first non-specular
@@ -176,6 +180,9 @@ def _integrator_class() -> type:
             self._pixel: Any = None
             self._nee_uses_mixture = True  # False: a deliberately biased variant (tests only)
             self.record: bool | str = False
+            self.guide_depth = 0
+            """Guide (and, with ``record = "all"``, record) only vertices of depth below this
+            (0: every vertex). Deep vertices carry little of the pixel but cost as much."""
             self.records: dict[str, Any] | None = None
             self._call: dict[str, Any] = {}
 
@@ -235,6 +242,8 @@ def _integrator_class() -> type:
                                              or self._chains_possible(scene))
             n_lanes = dr.width(ray.o)
             depth_cap = max(1, int(self.max_depth)) if self.max_depth > 0 else 64
+            if self.guide_depth > 0:
+                depth_cap = min(depth_cap, int(self.guide_depth))
             self._call = {"all_vertices": all_v, "record_all": record_all,
                           "diffuse_only": guided and bool(getattr(g, "diffuse_only", False)),
                           "lane": dr.arange(mi.UInt32, n_lanes), "depth_cap": depth_cap}
@@ -243,7 +252,8 @@ def _integrator_class() -> type:
                 self._call["buf"] = {
                     "p": dr.zeros(mi.Point3f, m), "wo": dr.zeros(mi.Vector3f, m),
                     "pdf": dr.zeros(mi.Float, m), "L": dr.zeros(mi.Spectrum, m),
-                    "beta": dr.zeros(mi.Spectrum, m), "ok": dr.zeros(mi.UInt32, m)}
+                    "beta": dr.zeros(mi.Spectrum, m), "ok": dr.zeros(mi.UInt32, m),
+                    "pg": dr.zeros(mi.Float, m), "pb": dr.zeros(mi.Float, m)}
                 dr.make_opaque(*self._call["buf"].values())
 
             state = (
@@ -295,11 +305,13 @@ def _integrator_class() -> type:
                 dr.eval(L, valid_ray)
                 entry = dr.arange(mi.UInt32, n_lanes * depth_cap)
                 l_end = dr.gather(mi.Spectrum, L, entry // depth_cap)
-                ok = (b["ok"] > 0) & (dr.max(b["beta"]) > 0.0)
+                ok = ((b["ok"] & 1) > 0) & (dr.max(b["beta"]) > 0.0)
                 li = dr.select(ok, (l_end - b["L"]) / dr.select(b["beta"] > 0.0, b["beta"], 1.0),
                                0.0)
                 self.records = {"p": b["p"], "wo": b["wo"], "pdf": b["pdf"], "li": li,
-                                "valid": ok}
+                                "valid": ok, "contrib": dr.select(ok, l_end - b["L"], 0.0),
+                                "pg": b["pg"], "pb": b["pb"],
+                                "eligible": (b["ok"] & 2) > 0, "glossy": (b["ok"] & 4) > 0}
             elif record:
                 ok = rec_valid & (dr.max(rec_beta) > 0.0)
                 li = dr.select(ok, (L - rec_L) / dr.select(rec_beta > 0.0, rec_beta, 1.0), 0.0)
@@ -336,6 +348,8 @@ def _integrator_class() -> type:
                 first = on_chain & anyv
             on_chain = on_chain & ~smooth
             where = anyv if call["all_vertices"] else first
+            if call["all_vertices"] and self.guide_depth > 0:
+                where &= depth < self.guide_depth
             if call["diffuse_only"]:  # purely glossy lobes: BSDF sampling already does better
                 where &= mi.has_flag(bsdf.flags(), mi.BSDFFlags.Diffuse)
             g_here = mi.Bool(False)
@@ -387,13 +401,30 @@ def _integrator_class() -> type:
             if record and call["record_all"]:
                 b = call["buf"]
                 ok = anyv & ~next_delta
+                if self.guide_depth > 0:
+                    ok &= depth < self.guide_depth
                 idx = call["lane"] * call["depth_cap"] + dr.minimum(depth, call["depth_cap"] - 1)
                 dr.scatter(b["p"], si.p, idx, ok)
                 dr.scatter(b["wo"], wo, idx, ok)
                 dr.scatter(b["pdf"], next_pdf, idx, ok)
                 dr.scatter(b["L"], L, idx, ok)
                 dr.scatter(b["beta"], beta * bsdf_weight, idx, ok)
-                dr.scatter(b["ok"], mi.UInt32(1), idx, ok)
+                # What a learned selection probability needs: both pdfs of the direction,
+                # whether the vertex could be guided, whether its BSDF has a glossy lobe.
+                glossy = mi.has_flag(bsdf.flags(), mi.BSDFFlags.Glossy)
+                # The guide's pdf is wanted wherever it could guide, also where its alpha is
+                # 0 now: a selection probability learned only where it is positive could never
+                # leave 0.
+                glossy = mi.has_flag(bsdf.flags(), mi.BSDFFlags.Glossy)
+                eligible = where if guided else mi.Bool(False)
+                flags = (mi.UInt32(1) | dr.select(eligible, mi.UInt32(2), mi.UInt32(0))
+                         | dr.select(glossy, mi.UInt32(4), mi.UInt32(0)))
+                dr.scatter(b["ok"], flags, idx, ok)
+                if guided:
+                    dr.scatter(b["pg"], g.pdf(gctx, wo, where & ok), idx, ok)
+                    dr.scatter(b["pb"], dr.select(mixed, pb_mix, bs.pdf), idx, ok)
+                else:
+                    dr.scatter(b["pb"], bs.pdf, idx, ok)
             elif record:
                 rec_p = dr.select(first, si.p, rec_p)
                 rec_wo = dr.select(first, wo, rec_wo)

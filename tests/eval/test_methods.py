@@ -68,17 +68,24 @@ def pixel_integrator(mi, guide, alpha=None):
     return integrator
 
 
-def sdtree_integrator(mi, scene, passes: int = 4, all_vertices: bool = True):
+def sdtree_integrator(mi, scene, passes: int = 4, all_vertices: bool = True,
+                      learn_alpha: bool = True, guide_depth: int = 3):
+    """The sdtree method's integrator after ``passes`` training passes: learned alpha (few
+    records suffice here) and ``guide_depth`` as the method's defaults, or Mueller's fixed 0.5."""
     from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr
     from pipeline.eval.sdtree.method import SDTreeDirectionGuide, training_pass
     from pipeline.eval.sdtree.tree import SDTree
 
     integrator = mi.load_dict({"type": "guided", "max_depth": DEPTH})
-    tree = SDTree.from_scene(scene, c=200.0)
+    integrator.guide_depth = guide_depth
+    tree = SDTree.from_scene(scene, c=200.0, min_alpha_records=16)
     for k in range(passes):
-        training_pass(mi, scene, integrator, 1 << k, 100 + k, tree, all_vertices)
+        training_pass(mi, scene, integrator, 1 << k, 100 + k, tree, all_vertices,
+                      learn_alpha=learn_alpha)
         tree.refine(k)
-        integrator.set_guide(SDTreeDirectionGuide(SDTreeGuideDr(tree), 0.5, all_vertices))
+        g = SDTreeGuideDr(tree)
+        integrator.set_guide(SDTreeDirectionGuide(g, g.alpha if learn_alpha else 0.5,
+                                                  all_vertices))
     return integrator, tree
 
 
@@ -94,11 +101,15 @@ def test_guided_methods_are_unbiased(mi, guided, kind):
     samples = pilot_guides(mi, scene, [2], 1, DEPTH, seed=6)[2]
     sd, tree = sdtree_integrator(mi, scene)
     assert tree.n_leaves > 1  # it did learn a spatial structure
-    sd1, _ = sdtree_integrator(mi, scene, all_vertices=False)
+    learned = sd._guide.alpha[sd._guide.tree.trained]
+    assert np.any(learned != 0.5)  # and selection probabilities of its own
+    sd_all, _ = sdtree_integrator(mi, scene, learn_alpha=False, guide_depth=0)
+    sd1, _ = sdtree_integrator(mi, scene, all_vertices=False, learn_alpha=False)
     methods = {"oracle-d1": pixel_integrator(mi, guides[1]),
                "oracle-d2": pixel_integrator(mi, guides[2]),
-               "samples": pixel_integrator(mi, samples), "sdtree": sd, "sdtree-first": sd1}
-    # 4 methods tested together: Sidak over the methods too (each test has level 1 - 0.99^(1/4)).
+               "samples": pixel_integrator(mi, samples), "sdtree": sd,
+               "sdtree-all-0.5": sd_all, "sdtree-first": sd1}
+    # Several methods tested together: Sidak over the methods too.
     level = 1.0 - 0.99 ** (1 / len(methods))
     for i, (name, integrator) in enumerate(methods.items()):
         r = rounds(mi, scene, integrator, 2000 + 100 * i)

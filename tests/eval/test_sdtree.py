@@ -373,6 +373,62 @@ def test_device_binning_equals_numpy_record(mi):
                 mi.Vector3f(0, 0, 1), mi.Float(1.0), mi.Float(1.0), mi.Bool(True))
 
 
+def test_learned_alpha_is_the_argmin_and_is_inherited():
+    tree = SDTree([0, 0, 0], [1, 1, 1], c=100.0, margin=0.0, alpha=0.5, min_alpha_records=10)
+    g = tree.alpha_grid
+    assert g[0] == 0.0 and g[-1] <= 0.8
+    m = np.zeros((1, 2, g.size))
+    m[0, 0] = (g - 0.3) ** 2 + 1.0        # diffuse class: minimum at 0.3
+    m[0, 1] = np.linspace(1.0, 2.0, g.size)
+    m[0, 1, 0] = np.inf                     # glossy class: 0 cannot sample it; then 0.1
+    tree.record_moments(m, np.array([[10, 10]]))
+    np.testing.assert_allclose(tree.learned_alpha(), [[0.3, 0.1]])
+    tree.record(*_records(np.random.default_rng(3), 150))
+    tree.refine(0)                          # 150 > 100 records: two children inherit
+    assert tree.n_leaves == 2
+    np.testing.assert_allclose(tree.alpha, [[0.3, 0.1], [0.3, 0.1]])
+    assert tree.moments.shape == (2, 2, g.size) and not tree.moments.any()
+    few = SDTree([0, 0, 0], [1, 1, 1], alpha=0.5, min_alpha_records=10)
+    few.record_moments(m, np.array([[9, 10]]))  # too few diffuse records: keeps 0.5
+    np.testing.assert_allclose(few.learned_alpha(), [[0.5, 0.1]])
+    with pytest.raises(ValueError):
+        few.record_moments(m[:, :1], np.array([[1]]))
+
+
+@pytest.mark.parametrize("guide_kind, expected", [("matched", 0.8), ("wrong", 0.0)])
+def test_device_moments_pick_the_alpha_that_helps(mi, guide_kind, expected):
+    """Records drawn from the BSDF (uniform sphere, alpha 0 in use) of an integrand that is one
+    lobe: a guide proportional to it is worth the largest alpha, a guide that gives the lobe no
+    density is worth none, and the importance-weighted moments of ``deposit`` say so."""
+    from pipeline.eval.sdtree.guide_dr import SpatialTreeDr
+    from pipeline.eval.sdtree.record_dr import deposit
+
+    rng = np.random.default_rng(5)
+    n = 40_000
+    d = _unit(rng, n)
+    pb = np.full(n, 1.0 / FOUR_PI)
+    lobe = np.maximum(d[:, 2], 0.0) ** 8
+    lobe_pdf = lobe * 9.0 / (2.0 * np.pi)  # normalized cos^8 lobe over the sphere
+    pg = lobe_pdf if guide_kind == "matched" else np.where(d[:, 2] > 0, 0.0, 1.0 / (2 * np.pi))
+    c2 = (lobe / pb) ** 2                   # the vertex estimate drawn from pb, squared
+    tree = SDTree([0, 0, 0], [1, 1, 1], min_alpha_records=100)
+    f = lambda x: mi.Float(np.asarray(x, np.float32))  # noqa: E731
+    pos = rng.random((n, 3)).astype(np.float32)
+    sel = {"c2": f(c2), "pg": f(pg), "pb": f(pb), "eligible": mi.Bool(np.ones(n, bool)),
+           "glossy": mi.Bool(np.zeros(n, bool))}
+    deposit(tree, SpatialTreeDr(tree), mi.Point3f(*pos.T), mi.Vector3f(*d.T.astype(np.float32)),
+            f(lobe), f(pb), mi.Bool(np.ones(n, bool)), sel)
+    assert tree.moment_counts.tolist() == [[n, 0]]
+    learned = tree.learned_alpha()
+    assert learned[0, 0] == pytest.approx(expected)
+    assert learned[0, 1] == 0.5             # no glossy records: the default stays
+    # The estimate is the analytic second moment (matched guide, alpha 0.8) within noise.
+    if guide_kind == "matched":
+        mix = 0.8 * lobe_pdf + 0.2 * pb
+        exact = np.mean(c2 * pb / mix)      # the same importance-weighted sum in float64
+        assert tree.moments[0, 0, -1] / n == pytest.approx(exact, rel=1e-3)
+
+
 # -- the Dr.Jit guide ------------------------------------------------------------------------------
 
 

@@ -127,6 +127,9 @@ class SDTreeGuideDr:
         # Largest float32 inside each cell: lo + s * size can round up onto the next cell's edge.
         self.cell_hi = mi.Float(np.nextafter(edges[1:].astype(np.float32), np.float32(0.0)))
         self.spatial = SpatialTreeDr(tree)
+        self.alpha = tree.alpha.copy()
+        """(n_leaves, 2) the tree's selection probabilities per leaf and lobe class when this
+        guide was built (``SDTree.alpha``)."""
         self.trained = np.array([(not t.is_uniform) and t.n_samples >= min_samples
                                  for t in tree.sampling], dtype=bool)
         """Per leaf: its sampling distribution was learned from at least ``min_samples`` records

@@ -1,27 +1,42 @@
 """The ``sdtree`` evaluation method: practical path guiding (Mueller et al. 2017), trained online
-inside the time budget, guiding every vertex with a smooth BSDF (as Mueller's).
+inside the time budget, guiding the first ``guide_depth`` vertices with a smooth, diffuse BSDF
+lobe, with a selection probability learned per spatial leaf.
 
 Training (Mueller sec. 5): pass k renders ``2^k`` spp with the guide of the previous passes
 (pass 0: BSDF sampling only, no guide) through the ``guided`` integrator with
-``record = "all"``, deposits every vertex's sample (position, direction, its mixture pdf, the
-luminance of the radiance arriving along it) into the SD-tree and refines it. Passes double
-while the training time plus the next pass (estimated as twice the last; passes 0-2 always run)
-fits in ``train_fraction`` of the budget; the rest of the budget renders the final image with
-the last guide. The training passes' images are kept (Mueller 2017 drops them): every pass is
-an unbiased estimate, so the image is the spp-weighted mean of all passes and the final rounds
-(fixed weights keep it unbiased; Mueller 2019 weights by estimated variance). Guide/BSDF
-selection probability 0.5 at every guided vertex (Mueller's fixed mixture; DESIGN.md section
-9), except in spatial leaves not trained yet (fewer than 64 records), where a uniform sphere
-would only double the BSDF weights, and at vertices whose BSDF has no diffuse lobe (rough metal,
-rough glass: BSDF sampling follows those lobes better than a radiance guide, and halving it there
-made sun caustics through rough glass in the torus scene rarer and heavier, failing the
-unbiasedness test): alpha 0 there. All of it is timed.
+``record = "all"``, bins every recorded vertex's sample (position, direction, its mixture pdf,
+the luminance of the radiance arriving along it) into the SD-tree on the device
+(``record_dr``) and refines it. Passes double while the training time plus the next pass
+(estimated as twice the last; passes 0-2 always run) fits in ``train_fraction`` of the budget;
+the rest of the budget renders the final image with the last guide. The training passes' images
+are kept (Mueller 2017 drops them): every pass is an unbiased estimate, so the image is the
+spp-weighted mean of all passes and the final rounds (fixed weights keep it unbiased; Mueller
+2019 weights by estimated variance). All of it is timed.
 
-What is smaller than Mueller's: no spatial/directional box filtering of the records (nearest
-leaf); the spatial split constant ``c`` defaults to 4000 instead of 12000, because our images
-have 1-10 % of the pixels of Mueller's and so far fewer records per pass. The recorded radiance
-is the MIS-weighted estimate along the sampled direction (NEE at the vertex itself excluded),
-so light that NEE samples well is partly discounted, as in Mueller's implementation.
+Selection probability (DESIGN.md section 7; the issue's "a guide that cannot help must get out
+of the way"): per spatial leaf and lobe class (diffuse only / with a glossy lobe, so a glossy
+floor and the diffuse wall beside it in one leaf get their own), the argmin over
+``tree.alpha_grid`` (0 .. 0.8) of the second moment of the vertex estimator, estimated from the
+pass's records by importance weights (``record_dr.deposit``): a record drawn from the mixture
+``pdf`` contributes ``c2 * pdf / (a pg + (1 - a) pb)`` for each candidate ``a``, ``c2`` being
+what its direction added to the pixel, squared and weighted by ``1 / (estimate^2 + 0.01)`` as the
+rMSE weighs that pixel (estimate: the passes' image so far). The guide's pdf is recorded also
+where its alpha is 0, so a leaf can leave 0. Pass k's records judge pass k's guide and set the
+alphas of the next guide (at least 256 records per leaf and class; else 0.5, Mueller's fixed
+mixture). Alpha is 0 in spatial leaves not trained yet (fewer than 64 records: a uniform sphere
+would only double the BSDF weights) and at vertices whose BSDF has no diffuse lobe (rough
+metal, rough glass: guiding them made sun caustics through rough glass in the torus scene
+rarer and heavier, failing the unbiasedness test). Of fixed 0.25 / 0.5 / 0.75 and learned, the
+learned alpha had the lowest relative variance per sample in sponza and living-room (80 px).
+
+What is smaller than Mueller's: guiding and recording stop at depth ``guide_depth`` = 3 (the
+first three vertices; Mueller: all), which kept the variance per sample of all-vertex guiding
+(sponza, living-room) while cutting the training passes' cost from 1.7x to 1.33x pt's per sample;
+no spatial/directional box filtering of the records (nearest leaf); the spatial split constant
+``c`` defaults to 4000 instead of 12000, because our images have 1-10 % of the pixels of
+Mueller's and so far fewer records per pass. The recorded radiance is the MIS-weighted estimate
+along the sampled direction (NEE at the vertex itself excluded), so light that NEE samples well
+is partly discounted, as in Mueller's implementation.
 """
 
 from __future__ import annotations
@@ -33,32 +48,40 @@ import numpy as np
 
 from pipeline.eval.budget import BudgetRun, render_budget
 from pipeline.eval.methods import EvalContext, Method, square_image
-from pipeline.eval.metrics import luminance
+from pipeline.eval.metrics import EPSILON, luminance
 from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr, SpatialTreeDr
 from pipeline.eval.sdtree.record_dr import deposit
-from pipeline.eval.sdtree.tree import SDTree
+from pipeline.eval.sdtree.tree import N_LOBE_CLASSES, SDTree
 from pipeline.seeds import uint32_seed
 
 
 class SDTreeDirectionGuide:
-    """The ``DirectionGuide`` of an SD-tree: spatial leaf of the vertex, fixed alpha in the
-    leaves whose distribution was learned (0 in untrained, uniform ones); used at every smooth
-    vertex (``all_vertices``) or at the first one only."""
+    """The ``DirectionGuide`` of an SD-tree: the vertex's spatial leaf and lobe class (diffuse
+    only, or with a glossy lobe), whose selection probability is the tree's (``SDTree.alpha``,
+    learned per leaf and class, or fixed), 0 in leaves whose distribution was not learned
+    (uniform); used at every smooth vertex (``all_vertices``) or at the first one only. The
+    context is ``leaf * 2 + class``."""
 
     per_pixel = False
 
-    def __init__(self, tree: SDTreeGuideDr, alpha: float, all_vertices: bool = True,
+    def __init__(self, tree: SDTreeGuideDr, alpha: np.ndarray | float, all_vertices: bool = True,
                  diffuse_only: bool = True) -> None:
         import mitsuba as mi
 
         self.tree = tree
-        self.alpha = float(alpha)
+        a = np.broadcast_to(np.asarray(alpha, dtype=np.float64), (tree.n_leaves, N_LOBE_CLASSES))
+        self.alpha = np.where(tree.trained[:, None], np.clip(a, 0.0, 1.0), 0.0)
         self.all_vertices = bool(all_vertices)
         self.diffuse_only = bool(diffuse_only)
-        self.leaf_alpha = mi.Float(np.where(tree.trained, self.alpha, 0.0).astype(np.float32))
+        self.leaf_alpha = mi.Float(self.alpha.astype(np.float32).ravel())
 
     def at(self, si: Any, pixel: Any, active: Any) -> Any:
-        return self.tree.lookup(si.p, active)
+        import drjit as dr
+        import mitsuba as mi
+
+        glossy = mi.has_flag(si.bsdf().flags(), mi.BSDFFlags.Glossy)
+        return self.tree.lookup(si.p, active) * N_LOBE_CLASSES + dr.select(
+            glossy, mi.UInt32(1), mi.UInt32(0))
 
     def alpha_at(self, ctx: Any, active: Any) -> Any:
         import drjit as dr
@@ -67,16 +90,18 @@ class SDTreeDirectionGuide:
         return dr.gather(mi.Float, self.leaf_alpha, ctx, active)
 
     def sample(self, ctx: Any, s1: Any, s2: Any, active: Any) -> Any:
-        d, _ = self.tree.sample(ctx, s1, s2, active)
+        d, _ = self.tree.sample(ctx // N_LOBE_CLASSES, s1, s2, active)
         return d
 
     def pdf(self, ctx: Any, d: Any, active: Any) -> Any:
-        return self.tree.pdf(ctx, d, active)
+        return self.tree.pdf(ctx // N_LOBE_CLASSES, d, active)
 
 
 def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
                   tree: SDTree, all_vertices: bool = True,
-                  max_lanes: int | None = None) -> tuple[dict[str, int], np.ndarray]:
+                  max_lanes: int | None = None,
+                  learn_alpha: bool = True,
+                  pixel_estimate: np.ndarray | None = None) -> tuple[dict[str, int], np.ndarray]:
     """Render ``spp`` camera paths per pixel with ``integrator``, record them (every smooth
     vertex, or the first) into ``tree`` (binned on the device, ``record_dr``); return the counts
     (recorded, dropped) and the pass's image (H, W, 3), pixel = mean of its ``spp`` paths (a box
@@ -94,6 +119,10 @@ def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
     lanes_max = max(spp, max_lanes // spp * spp)  # whole pixels per chunk
     image = np.zeros((w * h, 3), np.float64)
     spatial = SpatialTreeDr(tree)
+    est = (np.zeros((w * h, 3)) if pixel_estimate is None
+           else np.asarray(pixel_estimate, dtype=np.float64).reshape(w * h, 3))
+    wnp = 1.0 / (np.square(np.nan_to_num(est, nan=0.0, posinf=0.0)) + EPSILON)
+    weight = mi.Color3f(*(mi.Float(wnp[:, i].astype(np.float32)) for i in range(3)))
     integrator.record = "all" if all_vertices else "first"
     recorded = dropped = 0
     try:
@@ -116,8 +145,21 @@ def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
             if not all_vertices:  # one kernel for the path, its records and L
                 dr.eval(L, *r.values())
             px = dr.block_sum(L, spp) / spp
+            selection = None
+            if learn_alpha and "pg" in r:
+                # What each vertex's direction added to its pixel, squared and weighted as the
+                # pixel's relative error (1 / (estimate^2 + EPSILON)) per channel.
+                per_lane = dr.width(r["pg"]) // n
+                lane_pix = dr.gather(mi.UInt32, pix, dr.arange(mi.UInt32, dr.width(r["pg"]))
+                                     // per_lane)
+                wpix = dr.gather(mi.Color3f, weight, lane_pix)
+                c = r["contrib"]
+                c2 = (dr.square(c[0]) * wpix[0] + dr.square(c[1]) * wpix[1]
+                      + dr.square(c[2]) * wpix[2]) / 3.0
+                selection = {"c2": c2, "pg": r["pg"], "pb": r["pb"],
+                             "eligible": r["eligible"], "glossy": r["glossy"]}
             rec, drop = deposit(tree, spatial, r["p"], r["wo"], luminance(r["li"]), r["pdf"],
-                                r["valid"])
+                                r["valid"], selection)
             p0 = start // spp
             image[p0:p0 + n // spp] = np.stack([np.asarray(px[i]) for i in range(3)], -1)
             recorded += rec
@@ -134,8 +176,11 @@ class SDTreeMethod(Method):
 
     def __init__(self, alpha: float = 0.5, c: float = 4000.0, rho: float = 0.01,
                  max_dir_depth: int = 6, train_fraction: float = 0.5,
-                 max_spatial_leaves: int = 2048, all_vertices: bool = True) -> None:
+                 max_spatial_leaves: int = 2048, all_vertices: bool = True,
+                 learn_alpha: bool = True, guide_depth: int = 3) -> None:
         self.alpha, self.c, self.rho = float(alpha), float(c), float(rho)
+        self.learn_alpha = bool(learn_alpha)
+        self.guide_depth = int(guide_depth)
         self.all_vertices = bool(all_vertices)
         self.max_dir_depth = int(max_dir_depth)
         self.train_fraction = float(train_fraction)
@@ -149,9 +194,15 @@ class SDTreeMethod(Method):
         t_start = time.perf_counter()
         register()
         integrator = mi.load_dict({"type": "guided", "max_depth": ec.max_depth})
+        integrator.guide_depth = self.guide_depth
         tree = SDTree.from_scene(ec.scene, c=self.c, rho=self.rho,
                                  max_dir_depth=self.max_dir_depth,
-                                 max_spatial_leaves=self.max_spatial_leaves)
+                                 max_spatial_leaves=self.max_spatial_leaves, alpha=self.alpha)
+
+        def direction_guide(g: SDTreeGuideDr) -> SDTreeDirectionGuide:
+            return SDTreeDirectionGuide(g, g.alpha if self.learn_alpha else self.alpha,
+                                        self.all_vertices)
+
         guide: SDTreeGuideDr | None = None
         passes: list[dict[str, Any]] = []
         prior: list[tuple[int, np.ndarray]] = []
@@ -164,24 +215,36 @@ class SDTreeMethod(Method):
             if k >= 3 and t_train + 2.0 * t_last > self.train_fraction * budget_s:
                 break
             t0 = time.perf_counter()
-            integrator.set_guide(None if guide is None else SDTreeDirectionGuide(
-                guide, self.alpha, self.all_vertices))
+            integrator.set_guide(None if guide is None else direction_guide(guide))
+            estimate = None
+            if prior:  # the image so far: the learned alpha weighs pixels as the rMSE does
+                estimate = (sum(n * img.astype(np.float64) for n, img in prior)
+                            / sum(n for n, _ in prior))
             info, image = training_pass(mi, ec.scene, integrator, 1 << k,
-                                        uint32_seed(seed, "pass", k), tree, self.all_vertices)
+                                        uint32_seed(seed, "pass", k), tree, self.all_vertices,
+                                        learn_alpha=self.learn_alpha, pixel_estimate=estimate)
             prior.append((1 << k, image))
             tree.refine(k)
             guide = SDTreeGuideDr(tree)
             t_last = time.perf_counter() - t0
+            used = direction_guide(guide).alpha[guide.trained]
             passes.append({"spp": 1 << k, "s": round(t_last, 3), "spatial_leaves": tree.n_leaves,
-                           **info})
+                           "alpha_diffuse": round(float(used[:, 0].mean()), 3) if used.size
+                           else None,
+                           "alpha_glossy": round(float(used[:, 1].mean()), 3) if used.size
+                           else None, **info})
             k += 1
-        integrator.set_guide(SDTreeDirectionGuide(guide, self.alpha, self.all_vertices))
+        integrator.set_guide(direction_guide(guide))
         self._guide = guide
         run = render_budget(mi, ec.scene, integrator, budget_s, seed, t_start, on_round=on_round)
         run.prior = prior
         run.extra = {"training_passes": len(passes), "training_spp": sum(p["spp"] for p in passes),
-                     "spatial_leaves": tree.n_leaves, "alpha": self.alpha,
-                     "all_vertices": self.all_vertices, "passes": passes}
+                     "spatial_leaves": tree.n_leaves,
+                     "alpha": "learned" if self.learn_alpha else self.alpha,
+                     "alpha_diffuse": passes[-1]["alpha_diffuse"],
+                     "alpha_glossy": passes[-1]["alpha_glossy"],
+                     "all_vertices": self.all_vertices, "guide_depth": self.guide_depth,
+                     "passes": passes}
         return run
 
     def guide_square(self, ec: EvalContext) -> np.ndarray | None:

@@ -12,8 +12,14 @@ Simulation" (EGSR 2017): numpy data structures for building, recording and refin
   ``sampling`` (what the integrator guides with: last pass's recorded energies on last pass's
   structure, exactly Mueller's ``DTreeWrapper``) and ``building`` (what this pass records into).
 
-One training pass: ``SDTree.record`` deposits ``radiance / pdf`` samples; ``SDTree.refine(k)`` at
-the end of pass k (sec. 5.3 and 5.2 of the paper, in Mueller's order)
+Every spatial leaf also has a guide selection probability per lobe class (``alpha``, (n_leaves,
+2): diffuse only / with a glossy lobe), learned from second-moment estimates at the candidates of
+``alpha_grid`` that a pass adds (``record_moments``; ``record_dr`` computes them).
+
+One training pass: ``SDTree.record`` deposits ``radiance / pdf`` samples (or ``record_grids``
+the same already binned per cell, and ``record_moments``); ``SDTree.refine(k)`` at the end of
+pass k (sec. 5.3 and 5.2 of the paper, in Mueller's order; first every leaf's alpha becomes the
+argmin of its moments, ``learned_alpha``, which split children inherit)
 
 1. splits every spatial leaf whose pass sample count exceeds ``c * sqrt(2**k)``; as in Mueller's
    implementation each child inherits a copy of both DTrees and half of the count, and splitting
@@ -33,6 +39,11 @@ import heapq
 import numpy as np
 
 FOUR_PI = 4.0 * np.pi
+ALPHA_GRID = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
+"""Candidate selection probabilities of the learned choice (at most 0.8: the BSDF keeps a fifth
+of the samples, for the directions the guide gives no probability)."""
+N_LOBE_CLASSES = 2
+"""Lobe classes of the per-leaf selection probability: 0 diffuse only, 1 with a glossy lobe."""
 ONE_MINUS = float(np.nextafter(np.float32(1.0), np.float32(0.0)))
 """Largest float32 below 1 (1 - 2**-24): square coordinates are clamped to [0, ONE_MINUS]."""
 
@@ -282,7 +293,9 @@ class SDTree:
 
     def __init__(self, bbox_min, bbox_max, *, c: float = 12000.0, rho: float = 0.01,
                  max_dir_depth: int = 6, max_spatial_leaves: int = 4096, margin: float = 1e-3,
-                 cube: bool = True) -> None:
+                 cube: bool = True, alpha: float = 0.5,
+                 alpha_grid: tuple[float, ...] | None = None,
+                 min_alpha_records: int = 256) -> None:
         lo = np.asarray(bbox_min, dtype=np.float64).reshape(3)
         hi = np.asarray(bbox_max, dtype=np.float64).reshape(3)
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi >= lo)):
@@ -308,6 +321,15 @@ class SDTree:
         self.leaf_node = np.array([0], dtype=np.int32)
         self.sampling: list[DTree] = [DTree.uniform(1)]
         self.building: list[DTree] = [DTree.uniform(1)]
+        self.alpha_grid = np.asarray(ALPHA_GRID if alpha_grid is None else alpha_grid,
+                                     dtype=np.float64)
+        """Candidate guide selection probabilities of the learned choice (``record_grids``)."""
+        self.min_alpha_records = int(min_alpha_records)
+        self.alpha = np.full((1, N_LOBE_CLASSES), float(alpha))
+        """(n_leaves, 2) guide selection probability per leaf and lobe class (0: diffuse only,
+        1: with a glossy lobe); the constructor's ``alpha`` until a pass learns one."""
+        self.moments = np.zeros((1, N_LOBE_CLASSES, self.alpha_grid.shape[0]))
+        self.moment_counts = np.zeros((1, N_LOBE_CLASSES), dtype=np.int64)
 
     @classmethod
     def from_scene(cls, scene, **kwargs) -> SDTree:
@@ -392,6 +414,28 @@ class SDTree:
             self.building[i].record(u[sel], v[sel], w[sel])
         return dropped
 
+    def record_moments(self, moments: np.ndarray, counts: np.ndarray) -> None:
+        """Add a pass's second-moment estimates (n_leaves, 2, len(alpha_grid)) of the eligible
+        vertices' one-sample estimators at each candidate alpha, from ``counts`` (n_leaves, 2)
+        eligible records (``record_dr.deposit``)."""
+        moments = np.asarray(moments, dtype=np.float64)
+        counts = np.asarray(counts).astype(np.int64)
+        if moments.shape != self.moments.shape or counts.shape != self.moment_counts.shape:
+            raise ValueError(f"record_moments: {moments.shape} and {counts.shape} for "
+                             f"{self.moments.shape}")
+        self.moments += moments
+        self.moment_counts += counts
+
+    def learned_alpha(self) -> np.ndarray:
+        """(n_leaves, 2) the argmin over ``alpha_grid`` of the recorded second moments where a
+        leaf and class has ``min_alpha_records`` eligible records (ties: the smaller alpha), the
+        current alpha elsewhere. A candidate whose moment is not finite (it could not sample
+        a direction that carried light) is never chosen."""
+        m = np.where(np.isfinite(self.moments), self.moments, np.inf)
+        best = self.alpha_grid[np.argmin(m, axis=-1)]
+        ok = (self.moment_counts >= self.min_alpha_records) & np.isfinite(m.min(axis=-1))
+        return np.where(ok, best, self.alpha)
+
     def record_grids(self, energy: np.ndarray, counts: np.ndarray, dropped: int = 0) -> None:
         """Deposit a pass's records already binned per leaf (``record_dr.deposit``): ``energy``
         (n_leaves, res, res) sums of ``radiance / pdf`` over the grid cells at res =
@@ -414,6 +458,8 @@ class SDTree:
         lo, hi, depth = list(self.node_lo), list(self.node_hi), list(self.node_depth)
         trees = {int(nd): (self.sampling[i], self.building[i])
                  for i, nd in enumerate(self.leaf_node)}
+        learned = self.learned_alpha()
+        alpha = {int(nd): learned[i] for i, nd in enumerate(self.leaf_node)}
         # Most-sampled leaves first, so the leaf cap goes to where the samples are.
         heap = [(-float(b.n_samples), nd) for nd, (_, b) in trees.items() if b.n_samples > thr]
         heapq.heapify(heap)
@@ -440,6 +486,7 @@ class SDTree:
                 cb = b.copy()
                 cb.n_samples = b.n_samples // 2 if k == 0 else b.n_samples - b.n_samples // 2
                 trees[first + k] = (s.copy(), cb)
+                alpha[first + k] = alpha[nd]
                 if -neg / 2 > thr:
                     heapq.heappush(heap, (neg / 2, first + k))
             n_leaves += 1
@@ -452,6 +499,9 @@ class SDTree:
         self.leaf_node = np.flatnonzero(self.axis < 0).astype(np.int32)
         self.leaf_id = np.full(self.n_nodes, -1, dtype=np.int32)
         self.leaf_id[self.leaf_node] = np.arange(self.n_leaves, dtype=np.int32)
+        self.alpha = np.stack([alpha[int(nd)] for nd in self.leaf_node])
+        self.moments = np.zeros((self.n_leaves, *self.moments.shape[1:]))
+        self.moment_counts = np.zeros((self.n_leaves, N_LOBE_CLASSES), dtype=np.int64)
         self.sampling, self.building = [], []
         for nd in self.leaf_node:
             _, b = trees[int(nd)]
