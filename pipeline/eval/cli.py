@@ -33,6 +33,9 @@ def add_eval_scene_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--reference-spp", type=int, default=d.reference_spp,
                    help="reference samples per pixel, in 16 rounds (default %(default)s)")
     p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--repeats", type=int, default=d.repeats,
+                   help="independent runs per method and budget; the report keeps the median "
+                   "and lists them all (default %(default)s)")
     p.add_argument("--variant", choices=("llvm_ad_rgb", "cuda_ad_rgb"), default=d.variant)
     p.add_argument("--cache", type=Path, default=Path("runs/eval-cache"),
                    help="reference cache folder (default %(default)s)")
@@ -63,7 +66,7 @@ def run_eval_scene(args: argparse.Namespace) -> int:
                      oracle_spl=args.oracle_spl, samples_depth=args.samples_depth,
                      samples_spl=args.samples_spl, alpha_max=args.alpha_max,
                      allow_missing_textures=args.allow_missing_textures,
-                     progress=not args.no_progress)
+                     repeats=args.repeats, progress=not args.no_progress)
     rep = evaluate_scene(args.scene, args.out, o, args.cache)
     print(f"{args.scene}: {summary_line(rep)}")
     failed = [k for k, t in rep.get("unbiasedness", {}).items() if not t.get("passed", True)]

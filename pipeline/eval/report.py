@@ -299,6 +299,31 @@ def _g(v: Any) -> str:
     return "-" if v is None else f"{_num(v):.3g}"
 
 
+def _repeats_table(cells: Mapping[str, Mapping[float, Mapping[str, Any]]], budgets: list[float],
+                   head: str, rule: str) -> list[str]:
+    """With repeated runs: each run's rMSE ratio to the baseline's run of the same repeat (run in
+    turn with it, so under the same load), per method and budget; [] without repeats."""
+    if not any("repeats" in e for row in cells.values() for e in row.values()):
+        return []
+    base = cells.get(BASELINE, {})
+    lines = ["", "Each cell above is the median-rMSE run. Every run's rMSE ratio to the "
+             f"{BASELINE} run of the same repeat:", "", head, rule]
+    for name, row in cells.items():
+        if name == BASELINE:
+            continue
+        out = []
+        for b in budgets:
+            runs = row[b].get("repeats") if b in row else None
+            pts = {r["repeat"]: _num(r["rmse"]) for r in (base.get(b, {}).get("repeats") or [])}
+            if not runs or not pts:
+                out.append("-")
+                continue
+            out.append(" / ".join(f"{_num(r['rmse']) / pts[r['repeat']]:.2f}"
+                                  if pts.get(r["repeat"], 0) > 0 else "-" for r in runs))
+        lines.append(f"| {name} | " + " | ".join(out) + " |")
+    return lines
+
+
 def _markdown(report: Mapping[str, Any], names: list[str], images: set[str],
               guides: set[str], nonfinite: Mapping[str, int]) -> str:
     ref = report["reference"]
@@ -337,6 +362,7 @@ def _markdown(report: Mapping[str, Any], names: list[str], images: set[str],
                 text += f" ({_num(e['rmse']) / pt:.3g})"
             out.append(text)
         lines.append(f"| {name} | " + " | ".join(out) + " |")
+    lines += _repeats_table(cells, budgets, head, rule)
     lines += ["", "## Samples per pixel (measured time)", "", head, rule]
     for name, row in cells.items():
         out = [f"{row[b]['spp']} ({_num(row[b]['time_s']):.3g} s)" if b in row else "-"

@@ -45,6 +45,9 @@ class SceneOptions:
     samples_spl: int = 2
     alpha_max: float = 0.8
     allow_missing_textures: bool = False
+    repeats: int = 1
+    """Independent runs of every method at every budget (seeds differ; the reference is one):
+    the report's entry is the run with the median rMSE, the others are listed with it."""
     test_block: int = 8
     test_alpha: float = 0.01
     progress: bool = True
@@ -56,6 +59,8 @@ def check_options(o: SceneOptions) -> None:
         raise InputError(f"--width/--height: at least 4 pixels, got {o.width} x {o.height}")
     if o.max_depth < 2 and o.max_depth != -1:
         raise InputError(f"--max-depth = {o.max_depth}: the guide needs a bounce (>= 2)")
+    if o.repeats < 1:
+        raise InputError(f"--repeats = {o.repeats}: at least 1")
     if o.reference_spp < 16:
         raise InputError(f"--reference-spp = {o.reference_spp}: at least 16 (16 rounds)")
     if not o.budgets or any(not (b > 0 and math.isfinite(b)) for b in o.budgets):
@@ -167,36 +172,59 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
             ec.oracle_guides()
             bar.update(1)
     for bi, budget in enumerate(budgets):
+        runs: dict[str, list[report.MethodResult]] = {m.name: [] for m in methods}
+        # Repeats outside, methods inside: the machine's drift falls on every method alike.
+        for r in range(o.repeats):
+            for m in methods:
+                desc = f"{m.name} @ {budget:g}s" + (f" #{r + 1}" if o.repeats > 1 else "")
+                seed = uint32_seed(o.seed, "method", m.name, budget, *((r,) if r else ()))
+                with tqdm(desc=desc, unit="round", disable=not o.progress) as bar:
+                    run = m.run(ec, budget, seed, on_round=lambda k, spp: bar.update(1))
+                img = run.image
+                err = metrics.rmse(img, ref_mean)
+                runs[m.name].append(report.MethodResult(
+                    m.name, budget, run.time_s, run.spp, err,
+                    metrics.rmse_trimmed(img, ref_mean),
+                    # The reference's own noise adds about its rmse_estimate to every method's
+                    # rMSE (E (x - ref)^2 = var x + var ref): without it, ratios are not
+                    # squeezed to 1.
+                    extra={"rmse_excess": max(err - ref_result.rmse_estimate, 0.0),
+                           "rounds": len(run.rounds), "spp_round": run.spp_round,
+                           "preprocess_s": run.preprocess_s, "repeat": r, **run.extra}))
+                if bi == len(budgets) - 1 and r == 0:
+                    finals[m.name] = img
+                    if len(run.rounds) >= 2:
+                        tests[m.name] = metrics.unbiasedness_test(
+                            metrics.Rounds(np.stack(run.rounds)), ref, o.test_block,
+                            o.test_alpha)
+                    sq = m.guide_square(ec)
+                    if sq is not None:
+                        squares[m.name] = sq
         for m in methods:
-            desc = f"{m.name} @ {budget:g}s"
-            with tqdm(desc=desc, unit="round", disable=not o.progress) as bar:
-                run = m.run(ec, budget, uint32_seed(o.seed, "method", m.name, budget),
-                            on_round=lambda k, spp: bar.update(1))
-            img = run.image
-            err = metrics.rmse(img, ref_mean)
-            results.append(report.MethodResult(
-                m.name, budget, run.time_s, run.spp, err, metrics.rmse_trimmed(img, ref_mean),
-                # The reference's own noise adds about its rmse_estimate to every method's rMSE
-                # (E (x - ref)^2 = var x + var ref): without it, ratios are not squeezed to 1.
-                extra={"rmse_excess": max(err - ref_result.rmse_estimate, 0.0),
-                       "rounds": len(run.rounds), "spp_round": run.spp_round,
-                       "preprocess_s": run.preprocess_s, **run.extra}))
-            if bi == len(budgets) - 1:
-                finals[m.name] = img
-                if len(run.rounds) >= 2:
-                    tests[m.name] = metrics.unbiasedness_test(
-                        metrics.Rounds(np.stack(run.rounds)), ref, o.test_block, o.test_alpha)
-                sq = m.guide_square(ec)
-                if sq is not None:
-                    squares[m.name] = sq
+            results.append(_median_run(runs[m.name]))
     rep = report.build_report(
         spec, ref_result, results, tests, resolution=(w, h), max_depth=o.max_depth, pixel=pixel,
         extra={"options": {"reference_spp": o.reference_spp, "seed": o.seed,
+                           "repeats": o.repeats,
                            "variant": o.variant, "oracle_spl": o.oracle_spl,
                            "samples_depth": o.samples_depth, "samples_spl": o.samples_spl,
                            "alpha_max": o.alpha_max},
                "oracle_gt_s": ec.oracle_s})
     return report.write_report(out, rep, finals, ref_mean, squares, pixel)
+
+
+def _median_run(runs: list[Any]) -> Any:
+    """The ``report.MethodResult`` with the median rMSE (the lower middle one of an even count);
+    with several runs, every run's (repeat, rMSE, trimmed rMSE, spp, time) is listed in its
+    ``repeats``."""
+    if len(runs) == 1:
+        return runs[0]
+    order = sorted(range(len(runs)), key=lambda i: (runs[i].rmse, i))
+    mid = runs[order[(len(runs) - 1) // 2]]
+    mid.extra["repeats"] = [{"repeat": r.extra["repeat"], "rmse": r.rmse,
+                             "rmse_trimmed": r.rmse_trimmed, "spp": r.spp, "time_s": r.time_s}
+                            for r in runs]
+    return mid
 
 
 def parse_budgets(text: str) -> tuple[float, ...]:

@@ -70,7 +70,7 @@ class EvalStage(Stage):
                          methods=tuple(cfg.methods), seed=ctx.seed32("eval"),
                          variant=m.render.variant, oracle_spl=cfg.oracle_spl,
                          samples_depth=cfg.samples_depth, samples_spl=cfg.samples_spl,
-                         alpha_max=cfg.alpha_max, progress=False)
+                         alpha_max=cfg.alpha_max, repeats=cfg.repeats, progress=False)
         cache = ctx.out_dir.parent / ".reference-cache"
         evaluate_scene(spec, ctx.out_dir, o, cache)
 

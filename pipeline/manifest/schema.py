@@ -315,6 +315,8 @@ class EvalConfig(Section):
     samples_depth: int = Field(2, ge=1, le=3, description="'samples': uniform partition depth.")
     samples_spl: int = Field(2, ge=1, le=64, description="'samples': samples per block.")
     alpha_max: float = Field(0.8, ge=0, lt=1, description="Largest guide selection probability.")
+    repeats: int = Field(1, ge=1, le=100, description="Independent runs per method and budget; "
+                         "the report keeps the median-rMSE run and lists them all.")
 
     @field_validator("budgets")
     @classmethod

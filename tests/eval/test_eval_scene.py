@@ -41,11 +41,18 @@ def test_eval_scene_writes_the_report_and_reuses_the_reference(repo_root, tmp_pa
         assert (out / f).is_file(), f
     md = (out / "report.md").read_text()
     assert "| oracle-d2 |" in md and "Unbiasedness" in md
-    # The reference comes from the cache the second time.
-    r = _cli(repo_root, *args[:-1], "--methods", "pt", "--no-progress")
+    # The reference comes from the cache the second time; repeated runs keep the median.
+    r = _cli(repo_root, *args[:-1], "--methods", "pt,sdtree", "--repeats", "3", "--no-progress")
     assert r.returncode == 0, r.stderr
     rep = json.loads((out / "report.json").read_text())
-    assert rep["reference"]["cached"] is True and list(rep["methods"]) == ["pt"]
+    assert rep["reference"]["cached"] is True and list(rep["methods"]) == ["pt", "sdtree"]
+    for entries in rep["methods"].values():
+        for e in entries:
+            runs = e["repeats"]
+            assert [x["repeat"] for x in runs] == [0, 1, 2]
+            assert len({x["rmse"] for x in runs}) == 3  # independent seeds
+            assert e["rmse"] == sorted(x["rmse"] for x in runs)[1]
+    assert "Every run's rMSE ratio" in (out / "report.md").read_text()
 
 
 @pytest.mark.parametrize("extra, words", [
@@ -54,6 +61,7 @@ def test_eval_scene_writes_the_report_and_reuses_the_reference(repo_root, tmp_pa
     (["--scene", "cornell-box", "--budgets", "10,x"], "--budgets"),
     (["--scene", "cornell-box", "--budgets", "0"], "--budgets"),
     (["--scene", "cornell-box", "--max-depth", "1"], "--max-depth"),
+    (["--scene", "cornell-box", "--repeats", "0"], "--repeats"),
 ])
 def test_eval_scene_bad_input_is_one_line_and_exit_2(repo_root, tmp_path, extra, words):
     r = _cli(repo_root, "eval-scene", "--out", str(tmp_path / "o"), *extra)
