@@ -411,7 +411,6 @@ def _integrator_class() -> type:
                 dr.scatter(b["beta"], beta * bsdf_weight, idx, ok)
                 # What a learned selection probability needs: both pdfs of the direction,
                 # whether the vertex could be guided, whether its BSDF has a glossy lobe.
-                glossy = mi.has_flag(bsdf.flags(), mi.BSDFFlags.Glossy)
                 # The guide's pdf is wanted wherever it could guide, also where its alpha is
                 # 0 now: a selection probability learned only where it is positive could never
                 # leave 0.

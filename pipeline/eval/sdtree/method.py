@@ -204,6 +204,7 @@ class SDTreeMethod(Method):
                                         self.all_vertices)
 
         guide: SDTreeGuideDr | None = None
+        dguide: SDTreeDirectionGuide | None = None
         passes: list[dict[str, Any]] = []
         prior: list[tuple[int, np.ndarray]] = []
         t_last = None
@@ -215,7 +216,7 @@ class SDTreeMethod(Method):
             if k >= 3 and t_train + 2.0 * t_last > self.train_fraction * budget_s:
                 break
             t0 = time.perf_counter()
-            integrator.set_guide(None if guide is None else direction_guide(guide))
+            integrator.set_guide(dguide)
             estimate = None
             if prior:  # the image so far: the learned alpha weighs pixels as the rMSE does
                 estimate = (sum(n * img.astype(np.float64) for n, img in prior)
@@ -226,15 +227,16 @@ class SDTreeMethod(Method):
             prior.append((1 << k, image))
             tree.refine(k)
             guide = SDTreeGuideDr(tree)
+            dguide = direction_guide(guide)
             t_last = time.perf_counter() - t0
-            used = direction_guide(guide).alpha[guide.trained]
+            used = dguide.alpha[guide.trained]
             passes.append({"spp": 1 << k, "s": round(t_last, 3), "spatial_leaves": tree.n_leaves,
                            "alpha_diffuse": round(float(used[:, 0].mean()), 3) if used.size
                            else None,
                            "alpha_glossy": round(float(used[:, 1].mean()), 3) if used.size
                            else None, **info})
             k += 1
-        integrator.set_guide(direction_guide(guide))
+        integrator.set_guide(dguide)
         self._guide = guide
         run = render_budget(mi, ec.scene, integrator, budget_s, seed, t_start, on_round=on_round)
         run.prior = prior

@@ -21,12 +21,6 @@ from pipeline.eval.sdtree.guide_dr import SpatialTreeDr, cell_of_dr
 from pipeline.eval.sdtree.tree import N_LOBE_CLASSES, SDTree
 
 
-def _finite(x: Any) -> Any:
-    import drjit as dr
-
-    return dr.isfinite(x)
-
-
 def deposit(tree: SDTree, spatial: SpatialTreeDr, p: Any, wo: Any, radiance: Any, pdf: Any,
             valid: Any, selection: dict[str, Any] | None = None) -> tuple[int, int]:
     """Bin the records (mi.Point3f ``p``, mi.Vector3f ``wo``, mi.Float luminance ``radiance``
@@ -53,8 +47,9 @@ def deposit(tree: SDTree, spatial: SpatialTreeDr, p: Any, wo: Any, radiance: Any
     cells = res * res
     norm = dr.norm(wo)
     w = radiance / pdf
-    ok = (valid & _finite(p.x) & _finite(p.y) & _finite(p.z) & _finite(norm) & (norm > 0.0)
-          & _finite(radiance) & (radiance >= 0.0) & _finite(pdf) & (pdf > 0.0) & _finite(w))
+    ok = (valid & dr.all(dr.isfinite(p)) & dr.isfinite(norm) & (norm > 0.0)
+          & dr.isfinite(radiance) & (radiance >= 0.0) & dr.isfinite(pdf) & (pdf > 0.0)
+          & dr.isfinite(w))
     d = wo / dr.select(ok, norm, 1.0)
     leaf = spatial.lookup(p, ok)
     energy = dr.zeros(mi.Float, tree.n_leaves * cells)
@@ -66,7 +61,7 @@ def deposit(tree: SDTree, spatial: SpatialTreeDr, p: Any, wo: Any, radiance: Any
     if selection is not None:
         grid = tree.alpha_grid
         c2, pg, pb = selection["c2"], selection["pg"], selection["pb"]
-        use = ok & selection["eligible"] & _finite(c2) & (c2 >= 0.0)
+        use = ok & selection["eligible"] & dr.isfinite(c2) & (c2 >= 0.0)
         row = leaf * N_LOBE_CLASSES + dr.select(selection["glossy"], mi.UInt32(1), mi.UInt32(0))
         moments = dr.zeros(mi.Float, tree.n_leaves * N_LOBE_CLASSES * grid.shape[0])
         m_counts = dr.zeros(mi.UInt32, tree.n_leaves * N_LOBE_CLASSES)
