@@ -84,11 +84,18 @@ def test_bench_bad_scene_is_exit_2(repo_root, tmp_path):
 @pytest.mark.parametrize(("bench", "keys"), [
     ("groundtruth", ("paths_per_s", "mitsuba_paths_per_s", "ratio")),
     ("guided", ("guided_s_per_spp", "path_s_per_spp", "ratio")),
+    ("sdtree", ("path_s_per_spp", "path_relvar_per_spp", "no_guide_ratio")),
 ])
 def test_other_benches_print_json(repo_root, bench, keys):
-    extra = ["--resolution", "16", "--crop", "8"] if bench == "groundtruth" else ["--spp", "1"]
+    extra = {"groundtruth": ["--resolution", "16", "--crop", "8"],
+             "sdtree": ["--spp", "4", "--passes", "3", "--configs", "learned:3,0.5:0",
+                        "--repeats", "2"]}.get(bench, ["--spp", "1"])
     r = _cli(repo_root, "bench", bench, "--scene", "cornell-box", "--json", "--repeats", "1",
              "--max-depth", "3", *extra)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert all(out[k] > 0 for k in keys)
+    if bench == "sdtree":
+        assert list(out["configs"]) == ["learned:3", "0.5:0"]
+        for c in out["configs"].values():
+            assert c["render_ratio"] > 0 and c["train_ratio"] > 0 and c["relvar_ratio"] > 0

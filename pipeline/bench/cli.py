@@ -43,6 +43,17 @@ def _bench_guided(args: argparse.Namespace) -> int:
                    f"path {r['path_s_per_spp'] * 1e3:.2f} ms/spp, ratio {r['ratio']:.3f}")
 
 
+def _bench_sdtree(args: argparse.Namespace) -> int:
+    from pipeline.bench.sdtree import bench_sdtree, parse_configs
+
+    r = bench_sdtree(args.scene, parse_configs(args.configs), max_depth=args.max_depth,
+                     spp=args.spp, repeats=args.repeats, passes=args.passes,
+                     variant=args.variant, seed=args.seed)
+    line = "; ".join(f"{k}: render {c['render_ratio']:.2f}x, train {c['train_ratio']:.2f}x, "
+                     f"relvar {c['relvar_ratio']:.2f}x pt" for k, c in r["configs"].items())
+    return _report(args, r, f"{r['scene']}: {line}")
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", required=True, help="Mitsuba 3 XML file or 'cornell-box'")
     p.add_argument("--max-depth", type=int, default=8, help="path depth for both (default 8)")
@@ -83,3 +94,15 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     _common(q)
     q.add_argument("--spp", type=int, default=16, help="samples per pixel (default 16)")
     q.set_defaults(bench_func=_bench_guided)
+    s = bsub.add_parser(
+        "sdtree", help="sdtree's render and training cost and variance per sample vs path",
+        description="Trains an SD-tree per configuration, then times its final render, a "
+                    "training pass and Mitsuba's path at the same depth and spp, in turn; the "
+                    "timed renders also give each one's relative variance per sample.")
+    _common(s)
+    s.add_argument("--spp", type=int, default=64, help="samples per pixel (default 64)")
+    s.add_argument("--passes", type=int, default=9, help="training passes (default 9)")
+    s.add_argument("--configs", default="learned:3",
+                   help="ALPHA:DEPTH,... (ALPHA 'learned' or fixed; DEPTH guide_depth, 0 = all "
+                   "vertices; default %(default)s)")
+    s.set_defaults(bench_func=_bench_sdtree, repeats=8)

@@ -1,0 +1,135 @@
+"""Benchmark: the ``sdtree`` method's cost and variance per sample against Mitsuba's ``path``.
+
+For each configuration ``ALPHA:DEPTH`` (``ALPHA`` a fixed selection probability or ``learned``;
+``DEPTH`` the ``guide_depth``, 0 = every vertex) an SD-tree is trained with ``--passes`` doubling
+passes (as the method trains, without its time budget), then its final render, one more training
+pass and ``path`` are timed alternately (medians over ``--repeats``, after a warm-up). The timed
+renders have independent seeds, so they also give each estimator's relative variance per sample:
+the mean over pixels and channels of the between-render variance / (mean^2 + 0.01), times spp
+(DESIGN.md section 8's weighting). Efficiency at equal time is variance x seconds per sample.
+The guided integrator without a guide is timed too (its own overhead). Scenes render at their own
+film size: pass the scene ``eval-scene`` wrote (``OUT/scene/scene.xml``) for the evaluation's.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from typing import Any
+
+import numpy as np
+
+from pipeline.errors import InputError
+from pipeline.eval.metrics import EPSILON
+from pipeline.render.scenes import load_scene
+from pipeline.render.variant import init_mitsuba
+
+
+def parse_configs(text: str) -> list[tuple[str, int]]:
+    """'learned:3,0.5:0' -> [('learned', 3), ('0.5', 0)]; one-line errors naming the value."""
+    out = []
+    for item in (x.strip() for x in text.split(",") if x.strip()):
+        alpha, _, depth = item.partition(":")
+        try:
+            d = int(depth or 3)
+            if alpha != "learned" and not 0.0 <= float(alpha) < 1.0:
+                raise ValueError
+        except ValueError:
+            raise InputError(f"--configs: {item!r} is not ALPHA:DEPTH (ALPHA 'learned' or in "
+                             "[0, 1), DEPTH >= 0)") from None
+        if d < 0:
+            raise InputError(f"--configs: {item!r}: DEPTH must be >= 0")
+        out.append((alpha, d))
+    if not out:
+        raise InputError("--configs: at least one ALPHA:DEPTH")
+    return out
+
+
+def relative_variance_per_spp(images: list[np.ndarray], spp: int) -> float:
+    """Mean over pixels and channels of the between-image variance / (mean^2 + EPSILON), x spp."""
+    r = np.stack(images).astype(np.float64)
+    m = r.mean(axis=0)
+    return float(np.mean(r.var(axis=0, ddof=1) / (m * m + EPSILON)) * spp)
+
+
+def bench_sdtree(scene_spec: str, configs: list[tuple[str, int]], max_depth: int = 8,
+                 spp: int = 64, repeats: int = 8, passes: int = 9,
+                 variant: str = "llvm_ad_rgb", seed: int = 0) -> dict[str, Any]:
+    mi = init_mitsuba(variant, source="--variant")
+    import drjit as dr
+
+    from pipeline.eval.guided import register
+    from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr
+    from pipeline.eval.sdtree.method import SDTreeDirectionGuide, training_pass
+    from pipeline.eval.sdtree.tree import SDTree
+    from pipeline.seeds import uint32_seed
+
+    if repeats < 2:
+        raise InputError(f"--repeats = {repeats}: at least 2 (the variance needs two renders)")
+    register()
+    scene = load_scene(scene_spec)
+
+    def render(integrator: Any, k: int) -> tuple[float, np.ndarray]:
+        t0 = time.perf_counter()
+        img = np.array(mi.render(scene, integrator=integrator, spp=spp, seed=k))[..., :3]
+        dr.sync_thread()
+        return time.perf_counter() - t0, img
+
+    path = mi.load_dict({"type": "path", "max_depth": max_depth})
+    bare = mi.load_dict({"type": "guided", "max_depth": max_depth})
+    runs: dict[str, dict[str, Any]] = {}
+    for alpha, depth in configs:
+        integrator = mi.load_dict({"type": "guided", "max_depth": max_depth})
+        integrator.guide_depth = depth
+        learn = alpha == "learned"
+        tree = SDTree.from_scene(scene, c=4000.0, alpha=0.5 if learn else float(alpha))
+        guide, prior = None, []
+        for k in range(passes):
+            estimate = (sum(n * i for n, i in prior) / sum(n for n, _ in prior)) if prior else None
+            _, img = training_pass(mi, scene, integrator, 1 << k, uint32_seed(seed, "pass", k),
+                                   tree, learn_alpha=learn, pixel_estimate=estimate)
+            prior.append((1 << k, img.astype(np.float64)))
+            tree.refine(k)
+            g = SDTreeGuideDr(tree)
+            guide = SDTreeDirectionGuide(g, g.alpha if learn else float(alpha))
+            integrator.set_guide(guide)
+        used = guide.alpha[guide.tree.trained]
+        runs[f"{alpha}:{depth}"] = {"integrator": integrator, "tree": tree,
+                                    "render_s": [], "train_s": [], "images": [],
+                                    "leaves": tree.n_leaves,
+                                    "alpha_mean": used.mean(axis=0).round(3).tolist()
+                                    if used.size else None}
+    # Warm-up (kernel compilation), then every side in turn per repetition.
+    render(path, 10_000)
+    render(bare, 10_000)
+    for r in runs.values():
+        render(r["integrator"], 10_000)
+        training_pass(mi, scene, r["integrator"], spp, 10_000, r["tree"])
+    t_path, t_bare, path_images = [], [], []
+    for k in range(repeats):
+        t, img = render(path, k)
+        t_path.append(t)
+        path_images.append(img)
+        t_bare.append(render(bare, k)[0])
+        for r in runs.values():
+            t, img = render(r["integrator"], k)
+            r["render_s"].append(t)
+            r["images"].append(img)
+            t0 = time.perf_counter()
+            training_pass(mi, scene, r["integrator"], spp, 20_000 + k, r["tree"])
+            r["train_s"].append(time.perf_counter() - t0)
+    p = statistics.median(t_path) / spp
+    v_path = relative_variance_per_spp(path_images, spp)
+    out = {}
+    for name, r in runs.items():
+        s = statistics.median(r["render_s"]) / spp
+        v = relative_variance_per_spp(r["images"], spp)
+        out[name] = {"leaves": r["leaves"], "alpha_mean": r["alpha_mean"],
+                     "render_ratio": s / p,
+                     "train_ratio": statistics.median(r["train_s"]) / spp / p,
+                     "relvar_per_spp": v, "relvar_ratio": v / v_path,
+                     "efficiency_ratio": (v * s) / (v_path * p)}
+    return {"bench": "sdtree", "scene": scene_spec, "variant": variant, "max_depth": max_depth,
+            "spp": spp, "repeats": repeats, "passes": passes, "threads": dr.thread_count(),
+            "path_s_per_spp": p, "path_relvar_per_spp": v_path,
+            "no_guide_ratio": statistics.median(t_bare) / spp / p, "configs": out}
