@@ -23,6 +23,9 @@ def write_image(path: str | Path, pixels: np.ndarray) -> None:
     tmp = tmp_sibling(path).with_suffix(path.suffix)
     out = oiio.ImageOutput.create(str(tmp))
     spec = oiio.ImageSpec(pixels.shape[1], pixels.shape[0], pixels.shape[2], fmt)
+    # OpenImageIO stamps EXRs with the wall-clock time (capDate) unless DateTime is set; an empty
+    # one leaves it out, so the same inputs give byte-identical files (scenegen determinism).
+    spec.attribute("DateTime", "")
     if out is None or not out.open(str(tmp), spec):
         raise OSError(f"{path}: cannot write image: {oiio.geterror()}")
     try:

@@ -66,3 +66,19 @@ def test_stale_tmp_removed_and_json_canonical(tmp_path):
     with pytest.raises(ValueError):
         atomic_write_json(tmp_path / "c.json", {"x": float("nan")})
     assert not (tmp_path / "c.json").exists()
+
+
+def test_image_exr_bytes_do_not_depend_on_the_clock(tmp_path):
+    """OpenImageIO stamps a capture date into EXRs by default; a rerun a second later must still
+    write the same bytes (scenegen's determinism compares texture files byte for byte)."""
+    import time
+
+    from pipeline.storage.images import write_image
+
+    pixels = np.random.default_rng(1).random((6, 5, 3)).astype(np.float32)
+    write_image(tmp_path / "a.exr", pixels)
+    time.sleep(1.1)
+    write_image(tmp_path / "b.exr", pixels)
+    a, b = (tmp_path / "a.exr").read_bytes(), (tmp_path / "b.exr").read_bytes()
+    assert b"capDate" not in a
+    assert a == b
