@@ -88,7 +88,7 @@ def test_bench_bad_scene_is_exit_2(repo_root, tmp_path):
 ])
 def test_other_benches_print_json(repo_root, bench, keys):
     extra = {"groundtruth": ["--resolution", "16", "--crop", "8"],
-             "sdtree": ["--spp", "4", "--passes", "3", "--configs", "learned:3,0.5:0",
+             "sdtree": ["--spp", "4", "--passes", "3", "--configs", "learned:3,0.5:0:5:2000",
                         "--repeats", "2"]}.get(bench, ["--spp", "1"])
     r = _cli(repo_root, "bench", bench, "--scene", "cornell-box", "--json", "--repeats", "1",
              "--max-depth", "3", *extra)
@@ -96,6 +96,24 @@ def test_other_benches_print_json(repo_root, bench, keys):
     out = json.loads(r.stdout)
     assert all(out[k] > 0 for k in keys)
     if bench == "sdtree":
-        assert list(out["configs"]) == ["learned:3", "0.5:0"]
+        assert list(out["configs"]) == ["learned:3", "0.5:0:5:2000"]
         for c in out["configs"].values():
             assert c["render_ratio"] > 0 and c["train_ratio"] > 0 and c["relvar_ratio"] > 0
+
+
+@pytest.mark.parametrize("configs", ["learned:3:11", "0.5:3:6:0", "1.0:3", "x:3", "0.5:-1",
+                                     "learned:3:6:100:9", ""])
+def test_bench_sdtree_bad_configs_are_one_line_errors(configs):
+    from pipeline.bench.sdtree import parse_configs
+    from pipeline.errors import InputError
+
+    with pytest.raises(InputError, match="--configs"):
+        parse_configs(configs)
+
+
+def test_bench_sdtree_configs_parse():
+    from pipeline.bench.sdtree import Config, parse_configs
+
+    got = parse_configs("learned:3, 0.25:0:8:1000,0.5")
+    assert got == [Config("learned", 3), Config("0.25", 0, 8, 1000.0), Config("0.5", 3)]
+    assert [c.key for c in got] == ["learned:3", "0.25:0:8:1000", "0.5:3"]

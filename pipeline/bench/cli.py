@@ -103,6 +103,8 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--spp", type=int, default=64, help="samples per pixel (default 64)")
     s.add_argument("--passes", type=int, default=9, help="training passes (default 9)")
     s.add_argument("--configs", default="learned:3",
-                   help="ALPHA:DEPTH,... (ALPHA 'learned' or fixed; DEPTH guide_depth, 0 = all "
-                   "vertices; default %(default)s)")
+                   help="ALPHA:DEPTH[:DIRDEPTH[:C]],... (ALPHA 'learned' or fixed; DEPTH "
+                   "guide_depth, 0 = all vertices; DIRDEPTH the directional quadtrees' depth, "
+                   "default 6; C the spatial split constant, default 4000; default "
+                   "%(default)s)")
     s.set_defaults(bench_func=_bench_sdtree, repeats=8)

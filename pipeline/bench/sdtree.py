@@ -1,21 +1,23 @@
 """Benchmark: the ``sdtree`` method's cost and variance per sample against Mitsuba's ``path``.
 
-For each configuration ``ALPHA:DEPTH`` (``ALPHA`` a fixed selection probability or ``learned``;
-``DEPTH`` the ``guide_depth``, 0 = every vertex) an SD-tree is trained with ``--passes`` doubling
-passes (as the method trains, without its time budget), then its final render, one more training
-pass and ``path`` are timed alternately (medians over ``--repeats``, after a warm-up). The timed
-renders have independent seeds, so they also give each estimator's relative variance per sample:
-the mean over pixels and channels of the between-render variance / (mean^2 + 0.01), times spp
-(DESIGN.md section 8's weighting). Efficiency at equal time is variance x seconds per sample.
-The guided integrator without a guide is timed too (its own overhead). Scenes render at their own
-film size: pass the scene ``eval-scene`` wrote (``OUT/scene/scene.xml``) for the evaluation's.
+For each configuration ``ALPHA:DEPTH[:DIRDEPTH[:C]]`` (``ALPHA`` a fixed selection probability or
+``learned``; ``DEPTH`` the ``guide_depth``, 0 = every vertex; ``DIRDEPTH`` the directional
+quadtrees' deepest level, default 6; ``C`` the spatial split constant, default 4000) an SD-tree is
+trained with ``--passes`` doubling passes (as the method trains, without its time budget), then its
+final render, one more training pass and ``path`` are timed alternately (medians over
+``--repeats``, after a warm-up). The timed renders have independent seeds, so they also give each
+estimator's relative variance per sample: the mean over pixels and channels of the between-render
+variance / (mean^2 + 0.01), times spp (DESIGN.md section 8's weighting). Efficiency at equal time
+is variance x seconds per sample. The guided integrator without a guide is timed too (its own
+overhead). Scenes render at their own film size: pass the scene ``eval-scene`` wrote
+(``OUT/scene/scene.xml``) for the evaluation's.
 """
 
 from __future__ import annotations
 
 import statistics
 import time
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -25,21 +27,49 @@ from pipeline.render.scenes import load_scene
 from pipeline.render.variant import init_mitsuba
 
 
-def parse_configs(text: str) -> list[tuple[str, int]]:
-    """'learned:3,0.5:0' -> [('learned', 3), ('0.5', 0)]; one-line errors naming the value."""
+class Config(NamedTuple):
+    """One SD-tree configuration of the bench: ``ALPHA:DEPTH[:DIRDEPTH[:C]]``."""
+
+    alpha: str
+    """'learned' or a fixed selection probability in [0, 1)."""
+    depth: int
+    """``guide_depth``: guided (and recorded) vertices, 0 = every vertex."""
+    dir_depth: int = 6
+    """``max_dir_depth``: the directional quadtrees' deepest level (grid ``2**dir_depth``)."""
+    c: float = 4000.0
+    """Mueller's spatial split constant (a leaf splits above ``c * sqrt(2**pass)`` records)."""
+
+    @property
+    def key(self) -> str:
+        extra = "" if (self.dir_depth, self.c) == (6, 4000.0) else f":{self.dir_depth}:{self.c:g}"
+        return f"{self.alpha}:{self.depth}{extra}"
+
+
+def parse_configs(text: str) -> list[Config]:
+    """'learned:3,0.5:0,learned:3:8:1000' -> Configs; one-line errors naming the value."""
     out = []
     for item in (x.strip() for x in text.split(",") if x.strip()):
-        alpha, _, depth = item.partition(":")
+        parts = item.split(":")
         try:
-            d = int(depth or 3)
+            if len(parts) > 4:
+                raise ValueError
+            alpha = parts[0]
+            d = int(parts[1]) if len(parts) > 1 and parts[1] else 3
+            dd = int(parts[2]) if len(parts) > 2 else 6
+            c = float(parts[3]) if len(parts) > 3 else 4000.0
             if alpha != "learned" and not 0.0 <= float(alpha) < 1.0:
                 raise ValueError
         except ValueError:
-            raise InputError(f"--configs: {item!r} is not ALPHA:DEPTH (ALPHA 'learned' or in "
-                             "[0, 1), DEPTH >= 0)") from None
+            raise InputError(f"--configs: {item!r} is not ALPHA:DEPTH[:DIRDEPTH[:C]] (ALPHA "
+                             "'learned' or in [0, 1), DEPTH >= 0, DIRDEPTH in 1..10, C > 0)"
+                             ) from None
         if d < 0:
             raise InputError(f"--configs: {item!r}: DEPTH must be >= 0")
-        out.append((alpha, d))
+        if not 1 <= dd <= 10:
+            raise InputError(f"--configs: {item!r}: DIRDEPTH must be in 1..10")
+        if not c > 0.0:
+            raise InputError(f"--configs: {item!r}: C must be > 0")
+        out.append(Config(alpha, d, dd, c))
     if not out:
         raise InputError("--configs: at least one ALPHA:DEPTH")
     return out
@@ -52,7 +82,7 @@ def relative_variance_per_spp(images: list[np.ndarray], spp: int) -> float:
     return float(np.mean(r.var(axis=0, ddof=1) / (m * m + EPSILON)) * spp)
 
 
-def bench_sdtree(scene_spec: str, configs: list[tuple[str, int]], max_depth: int = 8,
+def bench_sdtree(scene_spec: str, configs: list[Config], max_depth: int = 8,
                  spp: int = 64, repeats: int = 8, passes: int = 9,
                  variant: str = "llvm_ad_rgb", seed: int = 0) -> dict[str, Any]:
     mi = init_mitsuba(variant, source="--variant")
@@ -78,11 +108,13 @@ def bench_sdtree(scene_spec: str, configs: list[tuple[str, int]], max_depth: int
     path = mi.load_dict({"type": "path", "max_depth": max_depth})
     bare = mi.load_dict({"type": "guided", "max_depth": max_depth})
     runs: dict[str, dict[str, Any]] = {}
-    for alpha, depth in configs:
+    for cfg in configs:
+        alpha = cfg.alpha
         integrator = mi.load_dict({"type": "guided", "max_depth": max_depth})
-        integrator.guide_depth = depth
+        integrator.guide_depth = cfg.depth
         learn = alpha == "learned"
-        tree = SDTree.from_scene(scene, c=4000.0, alpha=0.5 if learn else float(alpha))
+        tree = SDTree.from_scene(scene, c=cfg.c, max_dir_depth=cfg.dir_depth,
+                                 alpha=0.5 if learn else float(alpha))
         guide, prior = None, []
         for k in range(passes):
             estimate = (sum(n * i for n, i in prior) / sum(n for n, _ in prior)) if prior else None
@@ -94,7 +126,7 @@ def bench_sdtree(scene_spec: str, configs: list[tuple[str, int]], max_depth: int
             guide = SDTreeDirectionGuide(g, g.alpha if learn else float(alpha))
             integrator.set_guide(guide)
         used = guide.alpha[guide.tree.trained]
-        runs[f"{alpha}:{depth}"] = {"integrator": integrator, "tree": tree,
+        runs[cfg.key] = {"integrator": integrator, "tree": tree, "spatial": guide.tree.spatial,
                                     "render_s": [], "train_s": [], "images": [],
                                     "leaves": tree.n_leaves,
                                     "alpha_mean": used.mean(axis=0).round(3).tolist()
@@ -104,7 +136,7 @@ def bench_sdtree(scene_spec: str, configs: list[tuple[str, int]], max_depth: int
     render(bare, 10_000)
     for r in runs.values():
         render(r["integrator"], 10_000)
-        training_pass(mi, scene, r["integrator"], spp, 10_000, r["tree"])
+        training_pass(mi, scene, r["integrator"], spp, 10_000, r["tree"], spatial=r["spatial"])
     t_path, t_bare, path_images = [], [], []
     for k in range(repeats):
         t, img = render(path, k)
@@ -116,7 +148,8 @@ def bench_sdtree(scene_spec: str, configs: list[tuple[str, int]], max_depth: int
             r["render_s"].append(t)
             r["images"].append(img)
             t0 = time.perf_counter()
-            training_pass(mi, scene, r["integrator"], spp, 20_000 + k, r["tree"])
+            training_pass(mi, scene, r["integrator"], spp, 20_000 + k, r["tree"],
+                          spatial=r["spatial"])
             r["train_s"].append(time.perf_counter() - t0)
     p = statistics.median(t_path) / spp
     v_path = relative_variance_per_spp(path_images, spp)

@@ -312,15 +312,17 @@ def test_lookup_agrees_with_numpy(mi, guide_dr):
     on_plane = rng.uniform(tree.node_lo[nodes], tree.node_hi[nodes])
     on_plane[np.arange(20_000), tree.axis[nodes]] = tree.split[nodes]
     outside = rng.uniform(lo - 3 * (hi - lo), hi + 3 * (hi - lo), (20_000, 3))
-    p = np.concatenate([inside, on_plane, outside]).astype(np.float32)
+    odd = rng.uniform(lo, hi, (60, 3))  # NaN compares as +inf in both descents
+    odd[np.arange(60), np.arange(60) % 3] = np.repeat([np.nan, np.inf, -np.inf], 20)
+    p = np.concatenate([inside, on_plane, outside, odd]).astype(np.float32)
     leaf_np = tree.leaf_of(p)
     g = guide_dr.SDTreeGuideDr(tree)
     leaf_dr = np.array(g.lookup(mi.Point3f(p[:, 0], p[:, 1], p[:, 2])))
     np.testing.assert_array_equal(leaf_dr, leaf_np)
     # Independent check: a point lies in its leaf's box (closed), an outside point's clamp does.
     llo, lhi = tree.leaf_boxes()
-    c = np.clip(p.astype(np.float64), lo, hi)
-    assert np.all((llo[leaf_np] <= c) & (c <= lhi[leaf_np]))
+    c = np.clip(p[:-60].astype(np.float64), lo, hi)
+    assert np.all((llo[leaf_np[:-60]] <= c) & (c <= lhi[leaf_np[:-60]]))
     on = slice(20_000, 40_000)  # on a split plane: the upper child
     assert np.all(p[on][np.arange(20_000), tree.axis[nodes]]
                   >= llo[leaf_np[on]][np.arange(20_000), tree.axis[nodes]])
@@ -332,7 +334,7 @@ def test_device_binning_equals_numpy_record(mi):
     import drjit as dr
 
     from pipeline.eval.sdtree.guide_dr import SpatialTreeDr
-    from pipeline.eval.sdtree.record_dr import deposit
+    from pipeline.eval.sdtree.record_dr import PassBins, deposit
 
     rng = np.random.default_rng(21)
 
@@ -354,9 +356,16 @@ def test_device_binning_equals_numpy_record(mi):
         pos, d, rad, pdf = records(20_000)
         valid = rng.random(pos.shape[0]) < 0.9
         dropped_np = a.record(pos[valid], d[valid], rad[valid], pdf[valid])
-        rec, dropped = deposit(b, SpatialTreeDr(b), mi.Point3f(*pos.T), mi.Vector3f(*d.T),
-                               mi.Float(rad), mi.Float(pdf.astype(np.float32)),
-                               mi.Bool(valid))
+        if it == 1:  # one pass in two chunks: PassBins sums them before the tree sees them
+            bins = PassBins(b, SpatialTreeDr(b))
+            for sl in (slice(0, 7000), slice(7000, None)):
+                bins.add(mi.Point3f(*pos[sl].T), mi.Vector3f(*d[sl].T), mi.Float(rad[sl]),
+                         mi.Float(pdf[sl].astype(np.float32)), mi.Bool(valid[sl]))
+            rec, dropped = bins.flush()
+        else:
+            rec, dropped = deposit(b, SpatialTreeDr(b), mi.Point3f(*pos.T), mi.Vector3f(*d.T),
+                                   mi.Float(rad), mi.Float(pdf.astype(np.float32)),
+                                   mi.Bool(valid))
         assert dropped == dropped_np > 0
         assert rec == int(valid.sum()) - dropped
         np.testing.assert_array_equal(b.sample_counts, a.sample_counts)
@@ -561,3 +570,47 @@ def test_guide_traces_in_symbolic_loop(mi, guide_dr, trained):
         err, total = walk(g, mi.Point3f(p0[:, 0], p0[:, 1], p0[:, 2]),
                           mi.Float(rng.random(1000)))
     assert np.all(np.array(err) == 0) and np.all(np.array(total) > 0)
+
+
+def test_voxel_grid_starts_the_descent_at_leaves_and_uses_the_tree_splits():
+    from pipeline.eval.sdtree.voxels import start_nodes
+
+    rng = np.random.default_rng(31)
+    tree = SDTree([-1, 0, 2], [3, 1, 2.5], c=400.0)
+    for it in range(3):
+        pos = rng.normal([0.0, 0.2, 2.1], 0.2, (30_000, 3))
+        tree.record(pos, _unit(rng, pos.shape[0]), np.ones(len(pos)), np.ones(len(pos)))
+        tree.refine(it)
+    assert 6 < tree.depth <= 18
+    bounds, lo, scale, start = start_nodes(tree.axis, tree.split, tree.child, tree.node_depth,
+                                           tree.node_lo[0], tree.node_hi[0], 6)
+    assert bounds.shape == (3, 65) and start.shape == (64 ** 3,)
+    assert np.isneginf(bounds[:, 0]).all() and np.isposinf(bounds[:, -1]).all()
+    inner = np.flatnonzero((tree.axis >= 0) & (tree.node_depth < 18))
+    for n in inner:  # every split the grid resolves is one of its boundaries, bit for bit
+        assert tree.split[n] in bounds[tree.axis[n]]
+    assert np.all(tree.axis[start] < 0)  # depth <= 18: every voxel starts at its leaf
+    # The voxel's own box lies in its start node's box.
+    r = np.arange(64)
+    ijk = np.stack(np.meshgrid(r, r, r, indexing="ij"), -1).reshape(-1, 3)
+    vlo = np.stack([np.where(ijk[:, a] == 0, lo[a], bounds[a][ijk[:, a]]) for a in range(3)], 1)
+    assert np.all(tree.node_lo[start] <= vlo + 1e-6)
+
+
+def test_voxel_grid_falls_back_to_the_plain_descent_on_a_box_of_few_ulps(mi, guide_dr):
+    from pipeline.eval.sdtree.voxels import start_nodes
+
+    rng = np.random.default_rng(32)
+    lo = np.array([3e4, 3e4, 3e4])
+    tree = SDTree(lo, lo + 0.05, c=20.0)  # float32 spacing at 3e4 is ~0.002: ~1 ulp a voxel
+    for it in range(3):
+        pos = lo + rng.random((5_000, 3)) * 0.05
+        tree.record(pos, _unit(rng, 5_000), np.ones(5_000), np.ones(5_000))
+        tree.refine(it)
+    assert tree.n_leaves > 4
+    *_, start = start_nodes(tree.axis, tree.split, tree.child, tree.node_depth,
+                            tree.node_lo[0], tree.node_hi[0], 6)
+    assert not start.any()  # every voxel starts at the root
+    p = (lo + rng.random((20_000, 3)) * 0.05).astype(np.float32)
+    g = guide_dr.SDTreeGuideDr(tree)
+    np.testing.assert_array_equal(np.array(g.lookup(mi.Point3f(*p.T))), tree.leaf_of(p))

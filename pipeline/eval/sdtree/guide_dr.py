@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.eval.sdtree.tree import FOUR_PI, ONE_MINUS, SDTree
+from pipeline.eval.sdtree.voxels import VOXEL_LEVELS, start_nodes
 
 INV_TWO_PI = float(1.0 / (2.0 * np.pi))
 
@@ -61,9 +62,13 @@ def cell_of_dr(d, res: int):
 
 
 class SpatialTreeDr:
-    """Dr.Jit tables of an SDTree's spatial binary tree: the leaf of a position, per lane."""
+    """Dr.Jit tables of an SDTree's spatial binary tree: the leaf of a position, per lane.
 
-    def __init__(self, tree: SDTree) -> None:
+    The descent starts at the node a voxel grid gives for the position
+    (``pipeline.eval.sdtree.voxels``; per axis ``2**ceil(depth / 3)`` voxels, at most 64):
+    usually a leaf, so no descent step runs."""
+
+    def __init__(self, tree: SDTree, levels: int | None = None) -> None:
         import drjit as dr
         import mitsuba as mi
 
@@ -73,6 +78,29 @@ class SpatialTreeDr:
         self.split = mi.Float(tree.split)
         self.child = mi.UInt32(np.maximum(tree.child, 0).astype(np.uint32))
         self.leaf_id = mi.UInt32(np.maximum(tree.leaf_id, 0).astype(np.uint32))
+        if levels is None:  # as fine as the tree is deep (a shallow tree: a small table)
+            levels = min(max(-(-tree.depth // 3), 1), VOXEL_LEVELS)
+        bounds, lo, scale, start = start_nodes(tree.axis, tree.split, tree.child,
+                                               tree.node_depth, tree.node_lo[0],
+                                               tree.node_hi[0], levels)
+        self.levels = int(levels)
+        self.bounds = mi.Float(bounds.ravel())
+        self.lo = [float(x) for x in lo]
+        self.scale = [float(x) for x in scale]
+        self.start = mi.UInt32(start.astype(np.uint32))
+
+    def _voxel(self, c, a: int, r):
+        """Voxel index (mi.Int32) of float32 coordinates ``c`` along axis ``a``; ``r`` the
+        (opaque) voxels per axis."""
+        dr, mi = self._dr, self._mi
+        c = dr.select(dr.isnan(c), dr.inf, c)  # NaN < split is False: the upper side, as +inf
+        # Opaque, as r: a literal would compile one kernel per box and per grid resolution.
+        x = (c - dr.opaque(mi.Float, self.lo[a])) * dr.opaque(mi.Float, self.scale[a])
+        i = mi.Int32(dr.clip(x, 0.0, mi.Float(r - 1)))
+        base = a * (r + 1)
+        below = c < dr.gather(mi.Float, self.bounds, mi.UInt32(base + i))
+        above = c >= dr.gather(mi.Float, self.bounds, mi.UInt32(base + i + 1))
+        return dr.clip(i - dr.select(below, 1, 0) + dr.select(above, 1, 0), 0, r - 1)
 
     def lookup(self, p, active=True):
         """Spatial leaf id (mi.UInt32) of each mi.Point3f; points outside the box go to the leaf
@@ -83,6 +111,9 @@ class SpatialTreeDr:
         recompile the renderer's kernels (about a second each on 2 cores)."""
         dr, mi = self._dr, self._mi
         axis, split, child = self.axis, self.split, self.child
+        r = dr.opaque(mi.Int32, 1 << self.levels)
+        voxel = (self._voxel(p.x, 0, r) * r + self._voxel(p.y, 1, r)) * r + self._voxel(p.z, 2, r)
+        node0 = dr.gather(mi.UInt32, self.start, mi.UInt32(voxel))
 
         def body(node, p):
             ax = dr.gather(mi.Int32, axis, node)
@@ -93,7 +124,7 @@ class SpatialTreeDr:
             return dr.select(ax >= 0, nxt, node), p
 
         node, _ = dr.while_loop(
-            state=(dr.zeros(mi.UInt32, dr.width(p)), p),
+            state=(node0, p),
             cond=lambda node, p: dr.gather(mi.Int32, axis, node) >= 0,
             body=body, labels=("node", "p"), label="sdtree-lookup")
         return dr.gather(mi.UInt32, self.leaf_id, node, active)

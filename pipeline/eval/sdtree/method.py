@@ -50,7 +50,7 @@ from pipeline.eval.budget import BudgetRun, render_budget
 from pipeline.eval.methods import EvalContext, Method, square_image
 from pipeline.eval.metrics import EPSILON, luminance
 from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr, SpatialTreeDr
-from pipeline.eval.sdtree.record_dr import deposit
+from pipeline.eval.sdtree.record_dr import PassBins
 from pipeline.eval.sdtree.tree import N_LOBE_CLASSES, SDTree
 from pipeline.seeds import uint32_seed
 
@@ -101,11 +101,13 @@ def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
                   tree: SDTree, all_vertices: bool = True,
                   max_lanes: int | None = None,
                   learn_alpha: bool = True,
-                  pixel_estimate: np.ndarray | None = None) -> tuple[dict[str, int], np.ndarray]:
+                  pixel_estimate: np.ndarray | None = None,
+                  spatial: SpatialTreeDr | None = None) -> tuple[dict[str, int], np.ndarray]:
     """Render ``spp`` camera paths per pixel with ``integrator``, record them (every smooth
     vertex, or the first) into ``tree`` (binned on the device, ``record_dr``); return the counts
     (recorded, dropped) and the pass's image (H, W, 3), pixel = mean of its ``spp`` paths (a box
-    filter, as the evaluation's films)."""
+    filter, as the evaluation's films). ``spatial``: the tree's spatial lookup if one was built
+    already (the guide of the last refine has it), else one is built."""
     import drjit as dr
 
     sensor = scene.sensors()[0]
@@ -118,13 +120,14 @@ def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
         max_lanes = 1 << 18
     lanes_max = max(spp, max_lanes // spp * spp)  # whole pixels per chunk
     image = np.zeros((w * h, 3), np.float64)
-    spatial = SpatialTreeDr(tree)
+    if spatial is None:
+        spatial = SpatialTreeDr(tree)
     est = (np.zeros((w * h, 3)) if pixel_estimate is None
            else np.asarray(pixel_estimate, dtype=np.float64).reshape(w * h, 3))
     wnp = 1.0 / (np.square(np.nan_to_num(est, nan=0.0, posinf=0.0)) + EPSILON)
     weight = mi.Color3f(*(mi.Float(wnp[:, i].astype(np.float32)) for i in range(3)))
     integrator.record = "all" if all_vertices else "first"
-    recorded = dropped = 0
+    bins = None
     try:
         for k, start in enumerate(range(0, total, lanes_max)):
             n = min(lanes_max, total - start)
@@ -146,6 +149,8 @@ def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
                 dr.eval(L, *r.values())
             px = dr.block_sum(L, spp) / spp
             selection = None
+            if bins is None:
+                bins = PassBins(tree, spatial, moments=learn_alpha and "pg" in r)
             if learn_alpha and "pg" in r:
                 # What each vertex's direction added to its pixel, squared and weighted as the
                 # pixel's relative error (1 / (estimate^2 + EPSILON)) per channel.
@@ -158,12 +163,10 @@ def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
                       + dr.square(c[2]) * wpix[2]) / 3.0
                 selection = {"c2": c2, "pg": r["pg"], "pb": r["pb"],
                              "eligible": r["eligible"], "glossy": r["glossy"]}
-            rec, drop = deposit(tree, spatial, r["p"], r["wo"], luminance(r["li"]), r["pdf"],
-                                r["valid"], selection)
+            bins.add(r["p"], r["wo"], luminance(r["li"]), r["pdf"], r["valid"], selection)
             p0 = start // spp
             image[p0:p0 + n // spp] = np.stack([np.asarray(px[i]) for i in range(3)], -1)
-            recorded += rec
-            dropped += drop
+        recorded, dropped = bins.flush() if bins is not None else (0, 0)
     finally:
         integrator.record = False
         integrator.records = None
@@ -223,7 +226,8 @@ class SDTreeMethod(Method):
                             / sum(n for n, _ in prior))
             info, image = training_pass(mi, ec.scene, integrator, 1 << k,
                                         uint32_seed(seed, "pass", k), tree, self.all_vertices,
-                                        learn_alpha=self.learn_alpha, pixel_estimate=estimate)
+                                        learn_alpha=self.learn_alpha, pixel_estimate=estimate,
+                                        spatial=None if guide is None else guide.spatial)
             prior.append((1 << k, image))
             tree.refine(k)
             guide = SDTreeGuideDr(tree)
