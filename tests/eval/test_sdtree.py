@@ -500,6 +500,32 @@ def test_sample_square_cell_edges(mi, guide_dr, trained):
     assert np.all((lower <= s1) & (s1 < cdf[k]))
 
 
+def test_bucketed_cell_search_equals_a_full_search(mi, guide_dr, trained):
+    """The cell search restricted to the sample's bucket finds exactly the cell a binary search
+    over the whole CDF row would, also on bucket edges, CDF values and their float neighbours,
+    in every leaf (peaked, empty-celled and uniform rows)."""
+    g = guide_dr.SDTreeGuideDr(trained)
+    cells = g.resolution ** 2
+    cdf = np.asarray(g.cdf, dtype=np.float32).reshape(g.n_leaves, cells)
+    lo, hi = guide_dr.cell_ranges(cdf)
+    assert np.all(lo <= hi) and hi.max() <= cells - 1
+    assert np.mean(hi - lo) < 4  # the point: a short search for most buckets
+    rng = np.random.default_rng(41)
+    edges = np.arange(cells, dtype=np.float32) / cells
+    for leaf in range(g.n_leaves):
+        row = cdf[leaf]
+        s1 = np.concatenate([rng.random(2000, dtype=np.float32), edges, row[row < 1],
+                             np.nextafter(edges[1:], np.float32(0)),
+                             np.nextafter(row[row < 1], np.float32(0))]).astype(np.float32)
+        s1 = s1[(s1 >= 0) & (s1 < 1)]
+        n = s1.shape[0]
+        _, k = g.sample_square(mi.UInt32(np.full(n, leaf, dtype=np.uint32)), mi.Float(s1),
+                               mi.Point2f(np.full(n, 0.5, np.float32),
+                                          np.full(n, 0.5, np.float32)))
+        want = np.minimum(np.searchsorted(row, s1, side="right"), cells - 1)
+        np.testing.assert_array_equal(np.array(k), want)
+
+
 def test_pdf_integrates_to_one(mi, guide_dr, trained):
     g = guide_dr.SDTreeGuideDr(trained)
     c = (np.arange(RES) + 0.5) / RES

@@ -8,8 +8,10 @@ the differences of that rounded CDF (as ``pipeline.directions.guiding_dr``): the
 reports is exactly the one ``sample`` realizes over the cells. A cell whose float32 probability is
 zero is never sampled and has pdf 0 (BSDF sampling in the integrator's mixture covers it).
 
-Everything traces symbolically: the spatial descent is a Python ``for`` over the tree's (fixed)
-depth with masked gathers, the cell choice one ``dr.binary_search`` over the leaf's CDF row.
+Everything traces symbolically: the spatial descent is a symbolic loop that starts at a voxel
+table's node (``voxels``), the cell choice a search of the leaf's CDF row restricted to the range
+of cells the sample's bucket can reach (``cell_ranges``; a full binary search over 4096 cells was
+most of a guided vertex's cost on the CPU).
 ``sample`` returns ``pdf(leaf, d)`` of the direction it made, so sampling weights and MIS weights
 of the integrator use the same function of the direction (a float32 round trip can move a point
 within ~1e-7 of a cell edge to the neighbouring cell; the density is then that cell's). Memory:
@@ -59,6 +61,26 @@ def cell_of_dr(d, res: int):
     iu = dr.minimum(mi.UInt32(uv.x * res), res - 1)
     iv = dr.minimum(mi.UInt32(uv.y * res), res - 1)
     return iu * res + iv
+
+
+def cell_ranges(cdf32: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row of a (n, cells) float32 CDF and per bucket ``b`` of ``[b / cells, (b + 1) /
+    cells)``: the range ``[lo, hi]`` (uint32, each (n, cells)) that holds the cell
+    ``#{i: cdf[i] <= s}`` of every ``s`` in the bucket (``lo = #{cdf <= b / cells}``, ``hi =
+    #{cdf < (b + 1) / cells}``, at most ``cells - 1``). ``cdf * cells`` is exact in float64
+    (cells a power of two), so the bounds are exact too."""
+    n, cells = cdf32.shape
+    x = cdf32.astype(np.float64) * cells
+    rows = np.repeat(np.arange(n, dtype=np.int64) * (cells + 1), cells)
+    # cdf <= b / cells  <=>  ceil(x) <= b;   cdf < (b + 1) / cells  <=>  floor(x) <= b.
+    up = np.clip(np.ceil(x).astype(np.int64), 0, cells).ravel()
+    down = np.clip(np.floor(x).astype(np.int64), 0, cells).ravel()
+    lo = np.cumsum(np.bincount(rows + up, minlength=n * (cells + 1)).reshape(n, cells + 1),
+                   axis=1)[:, :cells]
+    hi = np.cumsum(np.bincount(rows + down, minlength=n * (cells + 1)).reshape(n, cells + 1),
+                   axis=1)[:, :cells]
+    hi = np.minimum(hi, cells - 1)
+    return np.minimum(lo, hi).astype(np.uint32), hi.astype(np.uint32)
 
 
 class SpatialTreeDr:
@@ -152,6 +174,9 @@ class SDTreeGuideDr:
         """(n_leaves, res * res) float64: the cell probabilities this float32 sampler realizes
         (cell ``k = iu * res + iv``)."""
         self.cdf = mi.Float(cdf32.ravel())
+        lo, hi = cell_ranges(cdf32)
+        self.bucket_lo = mi.UInt32(lo.ravel())
+        self.bucket_hi = mi.UInt32(hi.ravel())
         self.pdf_table = mi.Float((self.probs * (cells / FOUR_PI)).astype(np.float32).ravel())
         edges = np.arange(res + 1, dtype=np.float64) / res
         self.cell_lo = mi.Float(edges[:-1].astype(np.float32))
@@ -175,10 +200,19 @@ class SDTreeGuideDr:
         dr, mi = self._dr, self._mi
         cells = self.resolution * self.resolution
         base = leaf * cells
-        k = dr.binary_search(
-            0, cells - 1,
-            lambda i: dr.gather(mi.Float, self.cdf, base + i, active) <= s1,
-        )
+        # The cell k = #{i: cdf[i] <= s1} lies in the range of s1's bucket (``cell_ranges``):
+        # a search over that range only (most ranges hold 1-2 cells), not over all cells.
+        b = base + dr.minimum(mi.UInt32(s1 * float(cells)), cells - 1)
+        lo = dr.gather(mi.UInt32, self.bucket_lo, b, active)
+        hi = dr.gather(mi.UInt32, self.bucket_hi, b, active)
+
+        def body(lo, hi, s1):
+            mid = (lo + hi) >> 1
+            le = dr.gather(mi.Float, self.cdf, base + mid, active) <= s1
+            return dr.select(le, mid + 1, lo), dr.select(le, hi, mid), s1
+
+        k, _, _ = dr.while_loop(state=(lo, hi, s1), cond=lambda lo, hi, s1: lo < hi, body=body,
+                                labels=("lo", "hi", "s1"), label="sdtree-cell")
         iu = k // self.resolution
         iv = k - iu * self.resolution
         size = 1.0 / self.resolution
