@@ -11,12 +11,11 @@ zero is never sampled and has pdf 0 (BSDF sampling in the integrator's mixture c
 Everything traces symbolically: the spatial descent is a symbolic loop that starts at a voxel
 table's node (``voxels``), the cell choice a search of the leaf's CDF row restricted to the range
 of cells the sample's bucket can reach (``cell_ranges``; a full binary search over 4096 cells was
-most of a guided vertex's cost on the CPU).
-``sample`` returns ``pdf(leaf, d)`` of the direction it made, so sampling weights and MIS weights
-of the integrator use the same function of the direction (a float32 round trip can move a point
-within ~1e-7 of a cell edge to the neighbouring cell; the density is then that cell's). Memory:
-two float32 tables of n_leaves * res**2 entries (4096 leaves at res 64: 64 MiB each). Create
-after ``mitsuba.set_variant``.
+most of a guided vertex's cost on the CPU). ``sample`` returns ``pdf(leaf, d)`` of the direction it
+made, so sampling weights and MIS weights of the integrator use the same function of the direction
+(a float32 round trip can move a point within ~1e-7 of a cell edge to the neighbouring cell; the
+density is then that cell's). Memory: two float32 and two uint32 tables of n_leaves * res**2
+entries (2048 leaves at res 64: 32 MiB each). Create after ``mitsuba.set_variant``.
 """
 
 from __future__ import annotations
