@@ -88,6 +88,7 @@ def bench_sdtree(scene_spec: str, configs: list[Config], max_depth: int = 8,
     mi = init_mitsuba(variant, source="--variant")
     import drjit as dr
 
+    from pipeline.eval.budget import spp_weighted_mean
     from pipeline.eval.guided import register
     from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr
     from pipeline.eval.sdtree.method import SDTreeDirectionGuide, training_pass
@@ -117,20 +118,19 @@ def bench_sdtree(scene_spec: str, configs: list[Config], max_depth: int = 8,
                                  alpha=0.5 if learn else float(alpha))
         guide, prior = None, []
         for k in range(passes):
-            estimate = (sum(n * i for n, i in prior) / sum(n for n, _ in prior)) if prior else None
+            estimate = spp_weighted_mean(prior) if prior else None
             _, img = training_pass(mi, scene, integrator, 1 << k, uint32_seed(seed, "pass", k),
                                    tree, learn_alpha=learn, pixel_estimate=estimate)
-            prior.append((1 << k, img.astype(np.float64)))
+            prior.append((1 << k, img))
             tree.refine(k)
             g = SDTreeGuideDr(tree)
             guide = SDTreeDirectionGuide(g, g.alpha if learn else float(alpha))
             integrator.set_guide(guide)
         used = guide.alpha[guide.tree.trained]
         runs[cfg.key] = {"integrator": integrator, "tree": tree, "spatial": guide.tree.spatial,
-                                    "render_s": [], "train_s": [], "images": [],
-                                    "leaves": tree.n_leaves,
-                                    "alpha_mean": used.mean(axis=0).round(3).tolist()
-                                    if used.size else None}
+                         "render_s": [], "train_s": [], "images": [], "leaves": tree.n_leaves,
+                         "alpha_mean": used.mean(axis=0).round(3).tolist()
+                         if used.size else None}
     # Warm-up (kernel compilation), then every side in turn per repetition.
     render(path, 10_000)
     render(bare, 10_000)

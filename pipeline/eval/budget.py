@@ -51,10 +51,14 @@ class BudgetRun:
     def image(self) -> np.ndarray:
         """The method's image: every sample it rendered, rounds and prior, weighted by spp
         (fixed weights: unbiased, unlike weights estimated from the images)."""
-        total = self.spp_round * np.sum(np.stack(self.rounds), axis=0, dtype=np.float64)
-        for n, img in self.prior:
-            total += n * img.astype(np.float64)
-        return (total / self.spp).astype(np.float32)
+        return spp_weighted_mean([(self.spp_round, r) for r in self.rounds]
+                                 + self.prior).astype(np.float32)
+
+
+def spp_weighted_mean(images: list[tuple[int, np.ndarray]]) -> np.ndarray:
+    """float64 mean of (spp, image) pairs weighted by their spp: the image of all their samples."""
+    total = sum(n * img.astype(np.float64) for n, img in images)
+    return total / sum(n for n, _ in images)
 
 
 def render_image(mi: Any, scene: Any, integrator: Any, spp: int, seed: int) -> np.ndarray:

@@ -420,7 +420,9 @@ def _integrator_class() -> type:
                          | dr.select(glossy, mi.UInt32(4), mi.UInt32(0)))
                 dr.scatter(b["ok"], flags, idx, ok)
                 if guided:
-                    dr.scatter(b["pg"], g.pdf(gctx, wo, where & ok), idx, ok)
+                    # Mixed lanes have it already (pg_mix); the others look it up.
+                    pg = dr.select(mixed, pg_mix, g.pdf(gctx, wo, where & ok & ~mixed))
+                    dr.scatter(b["pg"], pg, idx, ok)
                     dr.scatter(b["pb"], dr.select(mixed, pb_mix, bs.pdf), idx, ok)
                 else:
                     dr.scatter(b["pb"], bs.pdf, idx, ok)

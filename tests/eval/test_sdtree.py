@@ -608,8 +608,7 @@ def test_voxel_grid_starts_the_descent_at_leaves_and_uses_the_tree_splits():
         tree.record(pos, _unit(rng, pos.shape[0]), np.ones(len(pos)), np.ones(len(pos)))
         tree.refine(it)
     assert 6 < tree.depth <= 18
-    bounds, lo, scale, start = start_nodes(tree.axis, tree.split, tree.child, tree.node_depth,
-                                           tree.node_lo[0], tree.node_hi[0], 6)
+    bounds, lo, scale, start = start_nodes(tree, 6)
     assert bounds.shape == (3, 65) and start.shape == (64 ** 3,)
     assert np.isneginf(bounds[:, 0]).all() and np.isposinf(bounds[:, -1]).all()
     inner = np.flatnonzero((tree.axis >= 0) & (tree.node_depth < 18))
@@ -634,8 +633,7 @@ def test_voxel_grid_falls_back_to_the_plain_descent_on_a_box_of_few_ulps(mi, gui
         tree.record(pos, _unit(rng, 5_000), np.ones(5_000), np.ones(5_000))
         tree.refine(it)
     assert tree.n_leaves > 4
-    *_, start = start_nodes(tree.axis, tree.split, tree.child, tree.node_depth,
-                            tree.node_lo[0], tree.node_hi[0], 6)
+    *_, start = start_nodes(tree, 6)
     assert not start.any()  # every voxel starts at the root
     p = (lo + rng.random((20_000, 3)) * 0.05).astype(np.float32)
     g = guide_dr.SDTreeGuideDr(tree)

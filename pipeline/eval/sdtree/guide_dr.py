@@ -101,9 +101,7 @@ class SpatialTreeDr:
         self.leaf_id = mi.UInt32(np.maximum(tree.leaf_id, 0).astype(np.uint32))
         if levels is None:  # as fine as the tree is deep (a shallow tree: a small table)
             levels = min(max(-(-tree.depth // 3), 1), VOXEL_LEVELS)
-        bounds, lo, scale, start = start_nodes(tree.axis, tree.split, tree.child,
-                                               tree.node_depth, tree.node_lo[0],
-                                               tree.node_hi[0], levels)
+        bounds, lo, scale, start = start_nodes(tree, levels)
         self.levels = int(levels)
         self.bounds = mi.Float(bounds.ravel())
         self.lo = [float(x) for x in lo]

@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.eval.budget import BudgetRun, render_budget
+from pipeline.eval.budget import BudgetRun, render_budget, spp_weighted_mean
 from pipeline.eval.methods import EvalContext, Method, square_image
 from pipeline.eval.metrics import EPSILON, luminance
 from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr, SpatialTreeDr
@@ -220,10 +220,8 @@ class SDTreeMethod(Method):
                 break
             t0 = time.perf_counter()
             integrator.set_guide(dguide)
-            estimate = None
-            if prior:  # the image so far: the learned alpha weighs pixels as the rMSE does
-                estimate = (sum(n * img.astype(np.float64) for n, img in prior)
-                            / sum(n for n, _ in prior))
+            # The image so far: the learned alpha weighs pixels as the rMSE does.
+            estimate = spp_weighted_mean(prior) if prior else None
             info, image = training_pass(mi, ec.scene, integrator, 1 << k,
                                         uint32_seed(seed, "pass", k), tree, self.all_vertices,
                                         learn_alpha=self.learn_alpha, pixel_estimate=estimate,

@@ -360,21 +360,31 @@ class SDTree:
         """Mueller's spatial split threshold ``c * sqrt(2**iteration)``."""
         return self.c * float(np.sqrt(2.0 ** int(iteration)))
 
-    def leaf_of(self, positions: np.ndarray) -> np.ndarray:
-        """Spatial leaf id (int64) of each position (N, 3).
+    def node_of(self, positions: np.ndarray, max_depth: int | None = None) -> np.ndarray:
+        """Deepest spatial node (int64) containing each position (N, 3), at most ``max_depth``
+        deep (None: the leaf's node).
 
-        Comparisons are float32 like the Dr.Jit lookup; descending by comparisons routes a point
-        outside the box exactly as clamping it into the box would.
+        Comparisons are float32 like the Dr.Jit lookup (a point on a split plane goes to the upper
+        child, NaN too); descending by comparisons routes a point outside the box exactly as
+        clamping it into the box would.
         """
         p = np.asarray(positions, dtype=np.float32).reshape(-1, 3)
         rows = np.arange(p.shape[0])
         node = np.zeros(p.shape[0], dtype=np.int64)
-        for _ in range(self.depth):
+        steps = self.depth if max_depth is None else min(self.depth, int(max_depth))
+        for _ in range(steps):
             ax = self.axis[node]
+            go = ax >= 0
+            if max_depth is not None:
+                go &= self.node_depth[node] < max_depth
             coord = p[rows, np.maximum(ax, 0)]
             nxt = self.child[node] + np.where(coord < self.split[node], 0, 1)
-            node = np.where(ax >= 0, nxt, node)
-        return self.leaf_id[node].astype(np.int64)
+            node = np.where(go, nxt, node)
+        return node
+
+    def leaf_of(self, positions: np.ndarray) -> np.ndarray:
+        """Spatial leaf id (int64) of each position (N, 3) (``node_of``)."""
+        return self.leaf_id[self.node_of(positions)].astype(np.int64)
 
     def record(self, positions: np.ndarray, directions: np.ndarray, radiance: np.ndarray,
                pdf: np.ndarray) -> int:

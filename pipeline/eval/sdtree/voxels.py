@@ -20,7 +20,12 @@ voxel wide: then every voxel starts at the root and the lookup is the plain desc
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from pipeline.eval.sdtree.tree import SDTree
 
 VOXEL_LEVELS = 6
 """Splits per axis the grid resolves: 64^3 voxels (1 MiB of int32 start nodes), tree depth 18."""
@@ -55,32 +60,22 @@ def _one_step_suffices(b: np.ndarray, lo: float, scale: np.float32) -> bool:
     return bool(np.all(np.abs(est - true) <= 1))
 
 
-def start_nodes(axis: np.ndarray, split: np.ndarray, child: np.ndarray, node_depth: np.ndarray,
-                lo: np.ndarray, hi: np.ndarray, levels: int = VOXEL_LEVELS
+def start_nodes(tree: SDTree, levels: int = VOXEL_LEVELS
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """For a spatial tree's node arrays (``SDTree.axis``, ``split``, ``child``, ``node_depth``)
-    and root box: ``(bounds (3, R + 1) float32, lo (3,) float32, scale (3,) float32, start
-    (R**3,) int32)``, R = 2**levels, voxel ``(i, j, k)`` at ``(i * R + j) * R + k``."""
+    """For a spatial tree: ``(bounds (3, R + 1) float32, lo (3,) float32, scale (3,) float32,
+    start (R**3,) int32)``, R = 2**levels, voxel ``(i, j, k)`` at ``(i * R + j) * R + k``."""
     r = 1 << int(levels)
+    lo, hi = tree.node_lo[0], tree.node_hi[0]
     bounds = np.stack([axis_boundaries(lo[a], hi[a], levels) for a in range(3)])
     lo32 = np.asarray(lo, dtype=np.float32)
     scale = (np.float32(r) / (np.asarray(hi, np.float64) - lo).astype(np.float32)).astype(
         np.float32)
     start = np.zeros(r ** 3, dtype=np.int32)
     if all(_one_step_suffices(bounds[a], float(lo32[a]), scale[a]) for a in range(3)):
-        # A voxel's representative coordinate: its lower boundary (-inf for the first), which
-        # is >= a split exactly when the voxel lies above it.
+        # A voxel's representative point: its lower boundaries (-inf for the first), which lie
+        # on the upper side of a split exactly when the voxel does.
         rep = bounds[:, :-1].astype(np.float32)
         ijk = np.stack(np.meshgrid(*(np.arange(r),) * 3, indexing="ij"), 0).reshape(3, -1)
         pts = np.stack([rep[a][ijk[a]] for a in range(3)], 1)
-        rows = np.arange(pts.shape[0])
-        node = np.zeros(pts.shape[0], dtype=np.int64)
-        for _ in range(3 * int(levels)):
-            ax = axis[node]
-            go = (ax >= 0) & (node_depth[node] < 3 * int(levels))
-            if not go.any():
-                break
-            coord = pts[rows, np.maximum(ax, 0)]
-            node = np.where(go, child[node] + (coord >= split[node]), node)
-        start = node.astype(np.int32)
+        start = tree.node_of(pts, 3 * int(levels)).astype(np.int32)
     return bounds.astype(np.float32), lo32, scale, start
