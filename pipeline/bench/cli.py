@@ -54,6 +54,36 @@ def _bench_sdtree(args: argparse.Namespace) -> int:
     return _report(args, r, f"{r['scene']}: {line}")
 
 
+def _bench_unbiasedness(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from pipeline.bench.unbiasedness import bench_unbiasedness, parse_tests
+
+    r = bench_unbiasedness(args.scene, Path(args.out), Path(args.cache), width=args.width,
+                           max_depth=args.max_depth, reference_spp=args.reference_spp,
+                           seeds=args.seeds, rounds=args.rounds, spp_round=args.spp_round,
+                           tests=parse_tests(args.tests), variant=args.variant, seed=args.seed)
+    line = "; ".join(f"{k}: {c['rejected']}/{c['tests']} rejected (level {r['alpha']:g})"
+                     for k, c in r["configs"].items())
+    return _report(args, r, f"{r['scene']}: {line}")
+
+
+def _bench_fireflies(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from pipeline.eval.diagnose import diagnose
+    from pipeline.storage import atomic_write_json
+
+    r = diagnose(args.scene, args.method, Path(args.out), Path(args.cache), width=args.width,
+                 max_depth=args.max_depth, reference_spp=args.reference_spp, spp=args.spp,
+                 renders=args.repeats, seed=args.seed, variant=args.variant)
+    atomic_write_json(Path(args.out) / "diagnosis.json", r)
+    g, a = r["tail"]["guided"], r["tail"]["alpha0"]
+    return _report(args, r, f"{r['scene']}: {args.method} rMSE {r['rmse']['guided']:.3g}, path "
+                   f"{r['rmse']['path']:.3g} at {r['spp']} spp; top {g['top']} samples carry "
+                   f"{g['top_share']:.0%} of its error (alpha 0: {a['top_share']:.0%})")
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", required=True, help="Mitsuba 3 XML file or 'cornell-box'")
     p.add_argument("--max-depth", type=int, default=8, help="path depth for both (default 8)")
@@ -108,3 +138,34 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
                    "default 6; C the spatial split constant, default 4000; default "
                    "%(default)s)")
     s.set_defaults(bench_func=_bench_sdtree, repeats=8)
+    u = bsub.add_parser(
+        "unbiasedness", help="false-alarm rate of the unbiasedness test: path against path",
+        description="Renders Mitsuba's path with --seeds independent seeds (--rounds rounds of "
+                    "--spp-round spp each) and runs each configuration of the unbiasedness "
+                    "test against the scene's cached reference (as eval-scene makes it); "
+                    "an unbiased method is rejected at the test's level.")
+    _common(u)
+    u.add_argument("--out", default="runs/bench-unbiasedness", help="scene import folder")
+    u.add_argument("--cache", default="runs/eval-cache", help="reference cache (eval-scene's)")
+    u.add_argument("--width", type=int, default=96, help="image width (default 96)")
+    u.add_argument("--reference-spp", type=int, default=65536)
+    u.add_argument("--seeds", type=int, default=40, help="independent pt runs (default 40)")
+    u.add_argument("--rounds", type=int, default=8, help="rounds per run (default 8)")
+    u.add_argument("--spp-round", type=int, default=64, help="spp per round (default 64)")
+    u.add_argument("--tests", default="8:rgb,16:lum",
+                   help="test configurations BLOCK:rgb|lum,... (default %(default)s)")
+    u.set_defaults(bench_func=_bench_unbiasedness)
+    f = bsub.add_parser(
+        "fireflies", help="where a guided method's excess error comes from (pixels, samples)",
+        description="Renders a guided method (an oracle or 'samples') and Mitsuba's path at "
+                    "equal spp; writes the per-pixel excess rMSE and alpha images and the "
+                    "first-vertex densities of the samples that carry the error, with those of "
+                    "the same estimator at alpha 0 (diagnosis.json under --out).")
+    _common(f)
+    f.add_argument("--method", default="oracle-d3", help="guided method (default %(default)s)")
+    f.add_argument("--out", required=True, help="output folder")
+    f.add_argument("--cache", default="runs/eval-cache", help="reference cache (eval-scene's)")
+    f.add_argument("--width", type=int, default=96, help="image width (default 96)")
+    f.add_argument("--reference-spp", type=int, default=65536)
+    f.add_argument("--spp", type=int, default=256, help="samples per pixel (default 256)")
+    f.set_defaults(bench_func=_bench_fireflies, repeats=4)

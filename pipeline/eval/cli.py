@@ -46,6 +46,17 @@ def add_eval_scene_parser(sub: argparse._SubParsersAction) -> None:
                    help="'samples': samples per block (default %(default)s)")
     p.add_argument("--alpha-max", type=float, default=d.alpha_max,
                    help="largest guide selection probability (default %(default)s)")
+    p.add_argument("--alpha-z", type=float, default=d.alpha_z,
+                   help="shrinkage of the selection probability toward 0: alpha leaves 0 only "
+                   "where the pilot's gain exceeds z standard errors (default %(default)s)")
+    p.add_argument("--guide-target", choices=("T", "L"), default=d.guide_target,
+                   help="what the oracles and 'samples' guide toward (default %(default)s)")
+    p.add_argument("--guide-frame", choices=("pixel", "vertex", "tile"), default=d.guide_frame,
+                   help="their guide's frame (default %(default)s)")
+    p.add_argument("--no-gate", action="store_true",
+                   help="guide even where the guide promises no gain at its cost")
+    p.add_argument("--test-block", type=int, default=d.test_block,
+                   help="pixel block side of the unbiasedness test (default %(default)s)")
     p.add_argument("--allow-missing-textures", action="store_true")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(eval_func=run_eval_scene)
@@ -65,6 +76,9 @@ def run_eval_scene(args: argparse.Namespace) -> int:
                      methods=parse_methods(args.methods), seed=args.seed, variant=args.variant,
                      oracle_spl=args.oracle_spl, samples_depth=args.samples_depth,
                      samples_spl=args.samples_spl, alpha_max=args.alpha_max,
+                     alpha_z=args.alpha_z, guide_target=args.guide_target,
+                     guide_frame=args.guide_frame, gate=not args.no_gate,
+                     test_block=args.test_block,
                      allow_missing_textures=args.allow_missing_textures,
                      repeats=args.repeats, progress=not args.no_progress)
     rep = evaluate_scene(args.scene, args.out, o, args.cache)

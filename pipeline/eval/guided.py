@@ -46,7 +46,8 @@ its MIS weight). ``record = "all"`` keeps the same for every vertex of every pat
 selection probability needs: ``contrib = L_end - L_vertex``, what the direction sampled at the
 vertex added to the pixel's sample, the guide's and the BSDF's pdfs of the direction ``pg``,
 ``pb``, and flags ``eligible`` (the guide could guide there: ``pg`` is its pdf even where its
-alpha is 0) and ``glossy`` (the BSDF has a glossy lobe).
+alpha is 0), ``glossy`` (the BSDF has a glossy lobe) and ``picked`` (the guide, not the BSDF,
+sampled the direction).
 
 Cost: the first bounce is peeled off the loop and carries the guide's work; the loop body
 carries it too only when the scene has delta-only BSDFs (a chain can put the first non-specular
@@ -80,6 +81,9 @@ from pipeline.directions.guiding_dr import LeafDistributionDr
 from pipeline.directions.square import INV_PI, local_to_square, square_to_local
 
 NAME = "guided"
+VERTEX_GATE = 0.95
+"""Cosine between a path's vertex normal and its pixel's above which a per-vertex-frame guide
+is used (``PixelGuide.vertex_frame``)."""
 
 
 def _mis_weight(pdf_a: Any, pdf_b: Any) -> Any:
@@ -120,22 +124,32 @@ class PixelGuide:
     """mi.Float of width * height guide selection probabilities in [0, 1)."""
     width: int
     height: int
+    vertex_frame: bool = False
+    """False: the guide's square lives in the frame of ``normals`` (the pixel centre's vertex,
+    or its tile). True: in the frame of each path's own vertex, and only where that vertex's
+    normal is within ``VERTEX_GATE`` of the pixel's (elsewhere alpha is 0): a pixel whose
+    footprint spans two surfaces guides only the paths on the surface its guide was built on."""
     per_pixel = True
 
     def at(self, si: Any, pixel: Any, active: Any) -> Any:
-        return pixel, mi.Frame3f(dr.gather(mi.Vector3f, self.normals, pixel, active))
+        n_pix = dr.gather(mi.Vector3f, self.normals, pixel, active)
+        if not self.vertex_frame:
+            return pixel, mi.Frame3f(n_pix), mi.Bool(True)
+        n = si.sh_frame.n
+        n = dr.select(dr.dot(n, si.to_world(si.wi)) < 0, -n, n)
+        return pixel, mi.Frame3f(n), dr.dot(n, n_pix) >= VERTEX_GATE
 
     def alpha_at(self, ctx: Any, active: Any) -> Any:
-        return dr.gather(mi.Float, self.alpha, ctx[0], active)
+        return dr.select(ctx[2], dr.gather(mi.Float, self.alpha, ctx[0], active), 0.0)
 
     def sample(self, ctx: Any, s_leaf: Any, s_uv: Any, active: Any) -> Any:
-        pixel, frame = ctx
+        pixel, frame, _ = ctx
         uv, _ = self.dist.sample(pixel, s_leaf, s_uv, active)
         x, y, z = square_to_local(uv.x, uv.y)
         return frame.to_world(mi.Vector3f(x, y, z))
 
     def pdf(self, ctx: Any, d: Any, active: Any) -> Any:
-        pixel, frame = ctx
+        pixel, frame, _ = ctx
         local = frame.to_local(d)
         u, v, valid = local_to_square(local.x, local.y, local.z)
         active = active & valid
@@ -144,7 +158,8 @@ class PixelGuide:
 
     @classmethod
     def from_numpy(cls, dist: LeafDistribution | LeafDistributionDr, normals: np.ndarray,
-                   alpha: np.ndarray | float, width: int, height: int) -> PixelGuide:
+                   alpha: np.ndarray | float, width: int, height: int,
+                   vertex_frame: bool = False) -> PixelGuide:
         """Build from numpy: ``normals`` (P, 3) or (3,), ``alpha`` (P,) or a scalar.
 
         Normals are normalized; alpha is clipped to [0, 1] (NaN -> 0). alpha = 1 is unbiased only
@@ -164,7 +179,7 @@ class PixelGuide:
         a = np.broadcast_to(np.asarray(alpha, dtype=np.float64), (p,))
         a = np.clip(np.nan_to_num(a, nan=0.0), 0.0, 1.0).astype(np.float32)
         return cls(dist=dist, normals=mi.Vector3f(n[:, 0], n[:, 1], n[:, 2]), alpha=mi.Float(a),
-                   width=int(width), height=int(height))
+                   width=int(width), height=int(height), vertex_frame=bool(vertex_frame))
 
 
 def _integrator_class() -> type:
@@ -311,7 +326,8 @@ def _integrator_class() -> type:
                 self.records = {"p": b["p"], "wo": b["wo"], "pdf": b["pdf"], "li": li,
                                 "valid": ok, "contrib": dr.select(ok, l_end - b["L"], 0.0),
                                 "pg": b["pg"], "pb": b["pb"],
-                                "eligible": (b["ok"] & 2) > 0, "glossy": (b["ok"] & 4) > 0}
+                                "eligible": (b["ok"] & 2) > 0, "glossy": (b["ok"] & 4) > 0,
+                                "picked": (b["ok"] & 8) > 0}
             elif record:
                 ok = rec_valid & (dr.max(rec_beta) > 0.0)
                 li = dr.select(ok, (L - rec_L) / dr.select(rec_beta > 0.0, rec_beta, 1.0), 0.0)
@@ -418,6 +434,8 @@ def _integrator_class() -> type:
                 eligible = where if guided else mi.Bool(False)
                 flags = (mi.UInt32(1) | dr.select(eligible, mi.UInt32(2), mi.UInt32(0))
                          | dr.select(glossy, mi.UInt32(4), mi.UInt32(0)))
+                if guided:
+                    flags |= dr.select(pick, mi.UInt32(8), mi.UInt32(0))
                 dr.scatter(b["ok"], flags, idx, ok)
                 if guided:
                     # Mixed lanes have it already (pg_mix); the others look it up.

@@ -16,18 +16,64 @@ density over the pixel's square (u rows, v columns) for the report.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from pipeline.directions.square import square_to_local
-from pipeline.eval.budget import BudgetRun, render_budget
-from pipeline.eval.pilot import PilotGuide, pilot_guides
+from pipeline.eval.budget import BudgetRun, render_budget, render_image
+from pipeline.eval.metrics import EPSILON, LUMINANCE
+from pipeline.eval.pilot import FRAMES, TARGETS, PilotGuide, pilot_guides
 from pipeline.seeds import uint32_seed
 
 ORACLE_DEPTHS = (1, 2, 3)
 SQUARE_RES = 64
+
+
+@dataclass(frozen=True)
+class GuideConfig:
+    """How a pilot-built per-pixel guide is made and used (DESIGN.md section 7)."""
+
+    target: str = "T"
+    """"T": the part of L_i that NEE does not sample well; "L": the full L_i."""
+    frame: str = "vertex"
+    """The square's frame: "pixel" (the pixel centre's vertex), "vertex" (each path's own vertex
+    where it agrees with the pixel centre's, else no guiding) or "tile"."""
+    alpha_max: float = 0.8
+    """Largest selection probability."""
+    alpha_z: float = 0.0
+    """Shrinkage of the selection probability toward 0 (``pilot.choose_alpha``'s ``z``)."""
+    gate: bool = True
+    """Render with Mitsuba's ``path`` when the guide's predicted variance ratio times its
+    measured cost per sample does not promise a gain (``gate``)."""
+
+    def with_tokens(self, tokens: list[str]) -> GuideConfig:
+        """This configuration with a method name's suffix tokens applied: "T"/"L", a frame,
+        "aNN" (alpha_max NN %), "zX" (alpha_z X), "gate"/"nogate". ValueError if unknown."""
+        cfg = self
+        for t in tokens:
+            if t in TARGETS:
+                cfg = replace(cfg, target=t)
+            elif t in FRAMES:
+                cfg = replace(cfg, frame=t)
+            elif t in ("gate", "nogate"):
+                cfg = replace(cfg, gate=t == "gate")
+            elif t[:1] == "a" and t[1:].isdigit() and 0 <= int(t[1:]) < 100:
+                cfg = replace(cfg, alpha_max=int(t[1:]) / 100)
+            elif t[:1] == "z" and _is_number(t[1:]) and float(t[1:]) >= 0:
+                cfg = replace(cfg, alpha_z=float(t[1:]))
+            else:
+                raise ValueError(t)
+        return cfg
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 @dataclass
@@ -44,8 +90,16 @@ class EvalContext:
     """Pilot samples per depth-3 leaf for the oracles (4096 leaves: 8192 rays per pixel)."""
     samples_depth: int = 2
     samples_spl: int = 2
-    alpha_max: float = 0.8
-    _oracle: dict[int, PilotGuide] | None = None
+    guide: GuideConfig = GuideConfig()
+    """The default guide configuration of the oracles and ``samples``."""
+    tile: int = 8
+    """Tile side in pixels of the oracles' tile frames (``oracle-dD-tile``)."""
+    pt_variance: np.ndarray | None = None
+    """(P,) the path tracer's luminance variance per sample of each pixel, from the reference's
+    rounds (given to the oracles' gate, as their GT is)."""
+    ref_luminance: np.ndarray | None = None
+    """(P,) the reference's luminance."""
+    _oracle: dict[tuple, dict[int, PilotGuide]] = field(default_factory=dict)
     oracle_s: float = 0.0
 
     @property
@@ -53,14 +107,26 @@ class EvalContext:
         w, h = self.scene.sensors()[0].film().size()
         return int(w), int(h)
 
-    def oracle_guides(self) -> dict[int, PilotGuide]:
-        if self._oracle is None:
+    def pilot(self, cfg: GuideConfig, depths: list[int], spl: int, seed: int) -> dict[int,
+                                                                                  PilotGuide]:
+        """Pilot guides of ``depths`` made as ``cfg`` says (the "vertex" frame traces the
+        "pixel" frame's pilot and uses it per vertex)."""
+        pilot_frame = "pixel" if cfg.frame == "vertex" else cfg.frame
+        guides = pilot_guides(self.mi, self.scene, depths, spl, self.max_depth, seed,
+                              cfg.alpha_max, target=cfg.target, frame=pilot_frame,
+                              tile=self.tile, alpha_z=cfg.alpha_z)
+        return {d: replace(g, frame=cfg.frame) for d, g in guides.items()}
+
+    def oracle_guides(self, cfg: GuideConfig) -> dict[int, PilotGuide]:
+        """The dense-pilot guides of every oracle depth for one configuration, made once."""
+        key = (cfg.target, "pixel" if cfg.frame == "vertex" else cfg.frame, cfg.alpha_max,
+               cfg.alpha_z)
+        if key not in self._oracle:
             t0 = time.perf_counter()
-            self._oracle = pilot_guides(self.mi, self.scene, list(ORACLE_DEPTHS), self.oracle_spl,
-                                        self.max_depth, uint32_seed(self.seed, "oracle"),
-                                        self.alpha_max)
-            self.oracle_s = time.perf_counter() - t0
-        return self._oracle
+            self._oracle[key] = self.pilot(cfg, list(ORACLE_DEPTHS), self.oracle_spl,
+                                           uint32_seed(self.seed, "oracle"))
+            self.oracle_s += time.perf_counter() - t0
+        return {d: replace(g, frame=cfg.frame) for d, g in self._oracle[key].items()}
 
     def pixel_frame(self) -> tuple[np.ndarray, np.ndarray, bool]:
         """(position, normal, valid) of the chosen pixel's first vertex (pixel centre)."""
@@ -145,8 +211,67 @@ def _guided_integrator(ec: EvalContext, guide: PilotGuide) -> Any:
     register()
     integrator = ec.mi.load_dict({"type": "guided", "max_depth": ec.max_depth})
     integrator.set_guide(PixelGuide.from_numpy(guide.distribution(), guide.normals, guide.alpha,
-                                               guide.width, guide.height))
+                                               guide.width, guide.height,
+                                               vertex_frame=guide.frame == "vertex"))
     return integrator
+
+
+def gate(ec: EvalContext, guide: PilotGuide, integrator: Any, given: bool = False,
+         rounds: int = 4) -> tuple[Any, dict[str, Any], list[tuple[int, np.ndarray]]]:
+    """The integrator to render with: ``integrator`` if guiding promises a gain, else ``path``.
+
+    A guide whose alpha is 0 everywhere cannot help, so it must not cost: ``path`` at once.
+    Otherwise both integrators render ``rounds`` short probe rounds (timed, counted in the
+    method's time; their images are kept as unbiased samples of the pixels). With ``V_pt`` the
+    path tracer's variance per sample of each pixel (luminance), the pilot's ``var_bsdf`` and
+    ``var_guided`` of the first bounce replace their share of it:
+
+        predicted = sum w (max(V_pt - var_bsdf, 0) + var_guided) / sum w V_pt,
+        w = 1 / (ref^2 + 0.01)                         (as the rMSE weighs pixels)
+
+    and guiding goes on where ``predicted * cost < 1`` (``cost``: the time per sample of the
+    guided integrator over path's). ``V_pt`` and ``ref`` are the reference's when ``given``
+    (an oracle: the GT is given) and ``ec`` has them, else the probe's path rounds'."""
+    path = ec.mi.load_dict({"type": "path", "max_depth": ec.max_depth})
+    if not np.any(guide.alpha > 0):
+        return path, {"gate": "path", "gate_reason": "alpha is 0 everywhere"}, []
+    w, h = ec.size
+    spp = max(2, -(-(1 << 19) // (w * h * rounds)))  # about 2^19 paths a round
+    times, images = {}, {}
+    for name, integ in (("guided", integrator), ("path", path)):
+        render_image(ec.mi, ec.scene, integ, 1, uint32_seed(ec.seed, "gate-warm"))  # compile
+        t0 = time.perf_counter()
+        images[name] = [render_image(ec.mi, ec.scene, integ, spp,
+                                     uint32_seed(ec.seed, "gate", name, k, guide.depth))
+                        for k in range(rounds)]
+        times[name] = time.perf_counter() - t0
+    cost = times["guided"] / max(times["path"], 1e-9)
+    if given and ec.pt_variance is not None:
+        v_pt, ref_l, source = ec.pt_variance, ec.ref_luminance, "reference"
+    else:
+        lum = np.stack(images["path"]).reshape(rounds, -1, 3) @ LUMINANCE
+        v_pt, ref_l, source = lum.var(axis=0, ddof=1) * spp, lum.mean(axis=0), "probe"
+    wt = np.where(guide.valid, 1.0 / (np.square(ref_l) + EPSILON), 0.0)
+    v_g = np.maximum(v_pt - guide.var_bsdf, 0.0) + guide.var_guided
+    predicted = float((wt * v_g).sum() / max((wt * v_pt).sum(), 1e-300))
+    use = predicted * cost < 1.0
+    prior = [(spp, img) for name in images for img in images[name]]
+    return (integrator if use else path), {
+        "gate": "guided" if use else "path", "predicted_variance_ratio": predicted,
+        "cost_ratio": cost, "gate_variance_from": source, "gate_probe_spp": 2 * rounds * spp}, prior
+
+
+def _render_guided(ec: EvalContext, guide: PilotGuide, cfg: GuideConfig, budget_s: float,
+                   seed: int, t_start: float, on_round=None, given: bool = False) -> BudgetRun:
+    integrator = _guided_integrator(ec, guide)
+    decision: dict[str, Any] = {}
+    prior: list[tuple[int, np.ndarray]] = []
+    if cfg.gate:
+        integrator, decision, prior = gate(ec, guide, integrator, given)
+    run = render_budget(ec.mi, ec.scene, integrator, budget_s, seed, t_start, on_round=on_round)
+    run.prior = prior
+    run.extra = {**guide.stats, **decision}
+    return run
 
 
 def _pixel_square(ec: EvalContext, guide: PilotGuide | None) -> np.ndarray | None:
@@ -158,39 +283,48 @@ def _pixel_square(ec: EvalContext, guide: PilotGuide | None) -> np.ndarray | Non
 
 
 class Oracle(Method):
-    def __init__(self, depth: int) -> None:
-        self.depth = int(depth)
-        self.name = f"oracle-d{self.depth}"
+    """``oracle-dD[-TOKEN...]``: the dense pilot's guide of uniform depth D, made and used as
+    the evaluation's ``GuideConfig`` with the name's tokens applied (``GuideConfig.with_tokens``,
+    e.g. ``oracle-d2-L-tile``, ``oracle-d2-pixel-z0-nogate``)."""
+
+    def __init__(self, depth: int, tokens: list[str] | None = None) -> None:
+        self.depth, self.tokens = int(depth), list(tokens or [])
+        GuideConfig().with_tokens(self.tokens)  # a ValueError now for an unknown token
+        self.name = "-".join([f"oracle-d{self.depth}", *self.tokens])
+
+    def config(self, ec: EvalContext) -> GuideConfig:
+        return ec.guide.with_tokens(self.tokens)
+
+    def guide(self, ec: EvalContext) -> PilotGuide:
+        return ec.oracle_guides(self.config(ec))[self.depth]
 
     def run(self, ec: EvalContext, budget_s: float, seed: int, on_round=None) -> BudgetRun:
-        guide = ec.oracle_guides()[self.depth]  # not timed: the GT is given
-        t_start = time.perf_counter()
-        integrator = _guided_integrator(ec, guide)
-        run = render_budget(ec.mi, ec.scene, integrator, budget_s, seed, t_start,
-                            on_round=on_round)
-        run.extra = {"gt_s_not_counted": ec.oracle_s, **guide.stats}
+        guide = self.guide(ec)  # not timed: the GT is given
+        run = _render_guided(ec, guide, self.config(ec), budget_s, seed, time.perf_counter(),
+                             on_round, given=True)
+        run.extra["gt_s_not_counted"] = ec.oracle_s
         return run
 
     def guide_square(self, ec: EvalContext) -> np.ndarray | None:
-        return _pixel_square(ec, ec.oracle_guides()[self.depth])
+        return _pixel_square(ec, self.guide(ec))
 
 
 class Samples(Method):
-    name = "samples"
+    """``samples[-TOKEN...]``: the guide from a sparse pilot, its time counted."""
 
-    def __init__(self) -> None:
+    def __init__(self, tokens: list[str] | None = None) -> None:
+        self.tokens = list(tokens or [])
+        GuideConfig().with_tokens(self.tokens)
+        self.name = "-".join(["samples", *self.tokens])
         self._last: PilotGuide | None = None
 
     def run(self, ec: EvalContext, budget_s: float, seed: int, on_round=None) -> BudgetRun:
         t_start = time.perf_counter()
-        guide = pilot_guides(ec.mi, ec.scene, [ec.samples_depth], ec.samples_spl, ec.max_depth,
-                             uint32_seed(seed, "samples"), ec.alpha_max)[ec.samples_depth]
+        cfg = ec.guide.with_tokens(self.tokens)
+        guide = ec.pilot(cfg, [ec.samples_depth], ec.samples_spl,
+                         uint32_seed(seed, "samples"))[ec.samples_depth]
         self._last = guide
-        integrator = _guided_integrator(ec, guide)
-        run = render_budget(ec.mi, ec.scene, integrator, budget_s, seed, t_start,
-                            on_round=on_round)
-        run.extra = dict(guide.stats)
-        return run
+        return _render_guided(ec, guide, cfg, budget_s, seed, t_start, on_round)
 
     def guide_square(self, ec: EvalContext) -> np.ndarray | None:
         return _pixel_square(ec, self._last)
@@ -200,10 +334,12 @@ def make_method(name: str) -> Method:
     """A method by its report name (see the module docstring)."""
     if name == "pt":
         return PathTracer()
-    if name == "samples":
-        return Samples()
-    if name.startswith("oracle-d") and name[8:].isdigit() and int(name[8:]) in ORACLE_DEPTHS:
-        return Oracle(int(name[8:]))
+    if name == "samples" or name.startswith("samples-"):
+        return Samples(name.split("-")[1:])
+    if name.startswith("oracle-d"):
+        depth, *tokens = name[8:].split("-")
+        if depth.isdigit() and int(depth) in ORACLE_DEPTHS:
+            return Oracle(int(depth), tokens)
     if name == "sdtree":
         from pipeline.eval.sdtree.method import SDTreeMethod
 

@@ -252,7 +252,7 @@ def sidak_level(alpha: float, tests: int) -> float:
 
 
 def unbiasedness_test(method: Rounds, reference: Rounds, block: int = 8,
-                      alpha: float = 0.01) -> dict[str, Any]:
+                      alpha: float = 0.01, luminance: bool = False) -> dict[str, Any]:
     """Test that ``method``'s mean image equals ``reference``'s within their statistical errors.
 
     Per pixel block and channel: Welch's t = (mean_m - mean_r) / sqrt(se_m^2 + se_r^2) with
@@ -261,7 +261,8 @@ def unbiasedness_test(method: Rounds, reference: Rounds, block: int = 8,
     (p = 0) if not; a pair with a non-finite mean or error fails (p = 0, counted in "nonfinite").
     The method is rejected if the smallest p is below the Sidak level ``1 - (1 - alpha)^(1/m)``
     over the m tested pairs, so an unbiased method is rejected with probability ``alpha``
-    ("false_alarm_rate"). With m = 0 (everything skipped) it passes.
+    ("false_alarm_rate"). With m = 0 (everything skipped) it passes. With ``luminance`` one test
+    per block is made on the Rec. 709 luminance instead of one per channel.
 
     Returns a JSON-ready dict: test, block, blocks (m), skipped, nonfinite, rounds [K_m, K_r],
     min_p, max_abs_t, level, false_alarm_rate, passed.
@@ -272,8 +273,8 @@ def unbiasedness_test(method: Rounds, reference: Rounds, block: int = 8,
         raise ValueError(
             f"method rounds have shape {method.shape}, reference rounds {reference.shape}"
         )
-    mean_m, se_m = method.block_stats(block)
-    mean_r, se_r = reference.block_stats(block)
+    mean_m, se_m = method.block_stats(block, luminance)
+    mean_r, se_r = reference.block_stats(block, luminance)
     k_m, k_r = method.count, reference.count
     var_m, var_r = np.square(se_m), np.square(se_r)
     with np.errstate(invalid="ignore", over="ignore"):
@@ -296,6 +297,7 @@ def unbiasedness_test(method: Rounds, reference: Rounds, block: int = 8,
     return {
         "test": "welch-t over pixel blocks",
         "block": int(block),
+        "channels": "luminance" if luminance else "rgb",
         "blocks": m,
         "skipped": int(np.count_nonzero(skipped)),
         "nonfinite": int(np.count_nonzero(~finite)),

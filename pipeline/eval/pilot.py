@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -44,7 +44,7 @@ from pipeline.directions.blocks import blocks_per_axis
 from pipeline.directions.guiding import DEFAULT_FLOOR, LeafDistribution, leaf_probabilities
 from pipeline.directions.hierarchy import Hierarchy
 from pipeline.directions.square import local_to_square, square_to_local
-from pipeline.eval.metrics import luminance
+from pipeline.eval.metrics import EPSILON, luminance
 from pipeline.render.firsthit import first_vertex
 from pipeline.render.tracer import IncidentRadianceTracer
 from pipeline.seeds import uint32_seed
@@ -69,6 +69,15 @@ class PilotGuide:
     width: int
     height: int
     floor: float = DEFAULT_FLOOR
+    var_bsdf: np.ndarray | None = None
+    """(P,) the pilot's variance of the first bounce's direction-sampling estimator with BSDF
+    sampling alone (luminance, per sample; 0 where invalid)."""
+    var_guided: np.ndarray | None = None
+    """(P,) the same at the chosen alpha."""
+    frame: str = "pixel"
+    """The guide's frame: "pixel" (the pixel centre's vertex), "tile" (``normals`` are tile
+    normals) or "vertex" (each path's own first vertex, where its normal agrees with the pixel
+    centre's; see ``guided.PixelGuide``)."""
     stats: dict[str, Any] = field(default_factory=dict)
 
     def distribution(self) -> LeafDistribution:
@@ -113,36 +122,77 @@ def _loo_square_density(vals: np.ndarray, h: Hierarchy, t: np.ndarray, s_iu: np.
     return np.where(total_loo > 0, p_leaf, area) / area
 
 
+class AlphaChoice(NamedTuple):
+    """What ``choose_alpha`` decided per pixel, and the second moments it decided from."""
+
+    alpha: np.ndarray
+    """(C,) float32 selection probabilities."""
+    gain: np.ndarray
+    """(C,) M2(alpha) / M2(0)."""
+    m2_0: np.ndarray
+    """(C,) estimated second moment with BSDF sampling alone."""
+    m2: np.ndarray
+    """(C,) estimated second moment at the chosen alpha."""
+    mean: np.ndarray
+    """(C,) estimated integral of ``g`` (the same for every alpha)."""
+
+
 def choose_alpha(g: np.ndarray, denom: np.ndarray, p_bsdf: np.ndarray, p_guide: np.ndarray,
-                 alpha_max: float, delta: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+                 alpha_max: float, delta: np.ndarray | None = None, *, z: float = 0.0,
+                 groups: np.ndarray | None = None) -> AlphaChoice:
     """Per-pixel argmin of the estimated second moment over ``ALPHA_GRID`` (<= alpha_max).
 
     Inputs (C, S) over all pilot samples of each pixel (uniform and BSDF-sampled): the integrand
     ``g``, the balance-heuristic denominator ``denom = N_u q + N_b p_bsdf``, and the BSDF's and
     the guide's solid-angle densities; ``delta`` (C,) is the second moment of the BSDF's delta
-    lobes (guiding leaves it 1 / (1 - alpha) larger). Returns (alpha (C,), M2(alpha) / M2(0)).
+    lobes (guiding leaves it 1 / (1 - alpha) larger).
+
+    **Shrinkage** (``z > 0``): the change ``M2(alpha) - M2(0)`` is a sum of per-sample terms,
+    whose standard error comes from their spread within each sampling technique (``groups``
+    (S,): the technique of each column; default one). The rule minimizes the upper bound
+    ``M2(alpha) - M2(0) + z * se``, so alpha leaves 0 only where the pilot shows a gain beyond
+    its own noise: a few lucky samples (or one unlucky missing one) do not buy a large alpha.
     """
     grid = ALPHA_GRID[ALPHA_GRID <= alpha_max + 1e-9]
     g2 = np.where(denom > 0, g * g / np.where(denom > 0, denom, 1.0), 0.0)
     d2 = np.zeros(g.shape[0]) if delta is None else np.asarray(delta, np.float64)
-    m2 = np.empty((g.shape[0], len(grid)))
-    for j, a in enumerate(grid):  # a handful of candidates, each vectorized over all samples
+    groups = np.zeros(g.shape[1], np.int64) if groups is None else np.asarray(groups)
+    labels = [groups == k for k in np.unique(groups)]
+
+    def terms(a: float) -> np.ndarray:
         p = a * p_guide + (1.0 - a) * p_bsdf
-        m2[:, j] = np.where(p > 0, g2 / np.where(p > 0, p, 1.0),
-                            np.where(g2 > 0, np.inf, 0.0)).sum(axis=1) + d2 / (1.0 - a)
-    best = np.argmin(m2, axis=1)  # ties (e.g. nothing to gain): the first, alpha = 0
+        return np.where(p > 0, g2 / np.where(p > 0, p, 1.0), np.where(g2 > 0, np.inf, 0.0))
+
+    t0 = terms(0.0)
+    m2 = np.empty((g.shape[0], len(grid)))
+    score = np.empty_like(m2)
+    for j, a in enumerate(grid):  # a handful of candidates, each vectorized over all samples
+        t = t0 if j == 0 else terms(a)
+        m2[:, j] = t.sum(axis=1) + d2 / (1.0 - a)
+        score[:, j] = m2[:, j]
+        if z > 0 and j > 0:
+            with np.errstate(invalid="ignore"):
+                d = t - t0
+                var = sum(m.sum() * d[:, m].var(axis=1, ddof=1) for m in labels if m.sum() > 1)
+            score[:, j] += z * np.sqrt(np.nan_to_num(var, nan=np.inf))
+    best = np.argmin(score, axis=1)  # ties (e.g. nothing to gain): the first, alpha = 0
     m0 = m2[:, 0]
-    gain = np.where(m0 > 0, m2[np.arange(len(best)), best] / np.where(m0 > 0, m0, 1.0), 1.0)
-    return grid[best].astype(np.float32), gain
+    mb = m2[np.arange(len(best)), best]
+    gain = np.where(m0 > 0, mb / np.where(m0 > 0, m0, 1.0), 1.0)
+    mean = np.where(denom > 0, g / np.where(denom > 0, denom, 1.0), 0.0).sum(axis=1)
+    return AlphaChoice(grid[best].astype(np.float32), gain, m0, mb, mean)
 
 
 def _target(mi: Any, scene: Any, tracer: IncidentRadianceTracer, si: Any, nl: Any, w: Any,
-            p_b: Any, active: Any, sampler: Any) -> Any:
-    """The guide target T(w) (luminance) of each lane; see the module docstring."""
+            p_b: Any, active: Any, sampler: Any, target: str = "T") -> Any:
+    """The guide target (luminance) of each lane: ``T(w)`` (see the module docstring) or, with
+    ``target = "L"``, the full incident radiance ``L_i(w)``."""
     import drjit as dr
 
     radiance = tracer.radiance(si.p, nl, w, active, sampler)
+    if target == "L":
+        t = luminance(radiance)
+        return dr.select(active & dr.isfinite(t), dr.maximum(t, 0.0), 0.0)
     si2 = scene.ray_intersect(si.spawn_ray(w), active)
     emitter = si2.emitter(scene, active)
     l_dir = dr.select(active & (emitter != None), emitter.eval(si2, active), 0.0)  # noqa: E711
@@ -156,13 +206,39 @@ def _target(mi: Any, scene: Any, tracer: IncidentRadianceTracer, si: Any, nl: An
     return dr.select(active & dr.isfinite(t), dr.maximum(t, 0.0), 0.0)
 
 
+TARGETS = ("T", "L")
+FRAMES = ("pixel", "vertex", "tile")
+
+
+def _tile_normals(mi: Any, scene: Any, seed: int, tile: int) -> np.ndarray:
+    """(P, 3) the tile normal of each pixel (``directions.frames.tile_frames`` of the pixel
+    centres' first-vertex normals)."""
+    from pipeline.directions.frames import tile_frames
+    from pipeline.render.firsthit import first_hits
+
+    w, h = (int(x) for x in scene.sensors()[0].film().size())
+    ys, xs = np.mgrid[0:h, 0:w]
+    hits = first_hits(mi, scene, np.stack([xs.ravel() + 0.5, ys.ravel() + 0.5], -1), seed)
+    part, normals, _ = tile_frames(hits.normal.reshape(h, w, 3), hits.valid.reshape(h, w), tile)
+    return normals[part.tile_of_pixels().ravel()]
+
+
 def pilot_guides(mi: Any, scene: Any, depths: list[int], spl: int, max_depth: int, seed: int,
                  alpha_max: float = 0.8, bsdf_samples: int = 32, rays_per_batch: int = 1 << 20,
-                 max_chain: int = 8) -> dict[int, PilotGuide]:
+                 max_chain: int = 8, target: str = "T", frame: str = "pixel", tile: int = 8,
+                 alpha_z: float = 0.0) -> dict[int, PilotGuide]:
     """Guides of uniform depth ``d`` for each ``d`` in ``depths`` from one pilot of ``spl``
     stratified samples per leaf of the finest depth, plus ``bsdf_samples`` BSDF-sampled
-    directions per pixel (they judge the selection probability only), for every pixel."""
+    directions per pixel (they judge the selection probability only), for every pixel.
+
+    ``target``: "T" (what NEE does not sample well) or "L" (the full incident radiance).
+    ``frame``: the square's frame, "pixel" or "vertex" (the pixel centre vertex's normal) or
+    "tile" (the mean normal of ``tile`` x ``tile`` pixels, as the groundtruth stage stores).
+    ``alpha_z``: the shrinkage of ``choose_alpha`` (0: the plain argmin)."""
     import drjit as dr
+
+    if target not in TARGETS or frame not in FRAMES:
+        raise ValueError(f"target {target!r} / frame {frame!r}: expected {TARGETS} / {FRAMES}")
 
     t0 = time.perf_counter()
     sensor = scene.sensors()[0]
@@ -178,7 +254,12 @@ def pilot_guides(mi: Any, scene: Any, depths: list[int], spl: int, max_depth: in
     values = {d: np.zeros((p_total, hier[d].n_leaves)) for d in depths}
     alpha = {d: np.zeros(p_total, np.float32) for d in depths}
     gain = {d: np.ones(p_total) for d in depths}
+    var0 = {d: np.zeros(p_total) for d in depths}  # variance per sample, BSDF sampling
+    var1 = {d: np.zeros(p_total) for d in depths}  # the same at the chosen alpha
+    w_rel = np.zeros(p_total)  # as the rMSE weighs the pixel (its own estimate as reference)
+    groups = np.repeat([0, 1], [per_pixel, nb])
     normals = np.tile(np.array([0.0, 0.0, 1.0], np.float32), (p_total, 1))
+    tile_n = _tile_normals(mi, scene, seed, tile) if frame == "tile" else None
     valid = np.zeros(p_total, bool)
     ctx = mi.BSDFContext()
     rays = 0
@@ -193,7 +274,12 @@ def pilot_guides(mi: Any, scene: Any, depths: list[int], spl: int, max_depth: in
         fv = first_vertex(mi, scene, fuv, sampler, max_chain)
         nrm = mi.Vector3f(fv.si.sh_frame.n)
         nrm = dr.select(dr.dot(nrm, fv.si.to_world(fv.si.wi)) < 0, -nrm, nrm)
-        dr.eval(fv.si, nrm, fv.found)
+        if tile_n is None:
+            nfr = nrm
+        else:
+            tn = tile_n[start:start + c]
+            nfr = mi.Vector3f(*(mi.Float(np.ascontiguousarray(tn[:, k])) for k in range(3)))
+        dr.eval(fv.si, nrm, nfr, fv.found)
         # ---- per-lane pilot directions ----
         lanes = c * per_pixel
         idx = dr.arange(mi.UInt32, lanes)
@@ -201,20 +287,22 @@ def pilot_guides(mi: Any, scene: Any, depths: list[int], spl: int, max_depth: in
         cell = (idx % per_pixel) // spl
         si = dr.gather(mi.SurfaceInteraction3f, fv.si, lane_pix)
         nl = dr.gather(mi.Vector3f, nrm, lane_pix)
+        nf = dr.gather(mi.Vector3f, nfr, lane_pix)
         found = dr.gather(mi.Bool, fv.found, lane_pix)
         sampler.seed(uint32_seed(seed, "pilot-dirs", k), lanes)
         xi = sampler.next_2d()
         u = (mi.Float(cell // n) + xi.x) / n
         v = (mi.Float(cell % n) + xi.y) / n
-        w = mi.Frame3f(nl).to_world(mi.Vector3f(*square_to_local(u, v)))
+        w = mi.Frame3f(nf).to_world(mi.Vector3f(*square_to_local(u, v)))
         cos_n = dr.dot(w, nl)
+        # A tile frame's square reaches below the pixel's own surface: zero integrand there.
         active = found & (cos_n > 0)
         bsdf = si.bsdf()
         wl = si.to_local(w)
         f, p_b = bsdf.eval_pdf(ctx, si, wl, active)
         f_lum = dr.select(active, luminance(f), 0.0)
-        t_lum = _target(mi, scene, tracer, si, nl, w, p_b, active, sampler)
-        q = dr.select(active, cos_n / dr.pi, 0.0)
+        t_lum = _target(mi, scene, tracer, si, nl, w, p_b, active, sampler, target)
+        q = dr.select(active, dr.dot(w, nf) / dr.pi, 0.0)
         dr.eval(t_lum, f_lum, p_b, q, dr.count(active))
         rays += int(dr.count(active)[0])
         # ---- BSDF-sampled lanes: what the BSDF lobe sees (a glossy lobe the uniform pilot
@@ -223,6 +311,7 @@ def pilot_guides(mi: Any, scene: Any, depths: list[int], spl: int, max_depth: in
         pix_b = dr.arange(mi.UInt32, lanes_b) // nb
         si_b = dr.gather(mi.SurfaceInteraction3f, fv.si, pix_b)
         nl_b = dr.gather(mi.Vector3f, nrm, pix_b)
+        nf_b = dr.gather(mi.Vector3f, nfr, pix_b)
         found_b = dr.gather(mi.Bool, fv.found, pix_b)
         sampler.seed(uint32_seed(seed, "pilot-bsdf", k), lanes_b)
         bsdf_b = si_b.bsdf()
@@ -235,8 +324,8 @@ def pilot_guides(mi: Any, scene: Any, depths: list[int], spl: int, max_depth: in
         fb_lum = dr.select(smooth_b, luminance(fb), 0.0)
         bw_lum = dr.select(ok_b & is_delta, luminance(bw), 0.0)
         tb = _target(mi, scene, tracer, si_b, nl_b, wb, dr.select(is_delta, dr.inf, pbb),
-                     ok_b, sampler)
-        loc_b = mi.Frame3f(nl_b).to_local(wb)
+                     ok_b, sampler, target)
+        loc_b = mi.Frame3f(nf_b).to_local(wb)
         ub, vb, above = local_to_square(loc_b.x, loc_b.y, loc_b.z)
         qb = dr.select(smooth_b & above, loc_b.z / dr.pi, 0.0)
         dr.eval(fb_lum, bw_lum, tb, pbb, qb, ub, vb, dr.count(ok_b))
@@ -254,7 +343,7 @@ def pilot_guides(mi: Any, scene: Any, depths: list[int], spl: int, max_depth: in
         q_np = np.asarray(q, np.float64).reshape(c, -1)
         ok = np.asarray(fv.found).astype(bool)
         valid[start:start + c] = ok
-        nn = np.stack([np.asarray(nrm[i]) for i in range(3)], -1)
+        nn = np.stack([np.asarray(nfr[i]) for i in range(3)], -1)
         normals[start:start + c] = np.where(ok[:, None], nn, normals[start:start + c])
         leaf_fine = t_np.mean(axis=3)  # (c, n, n)
         s_cell = (np.arange(per_pixel) // spl)
@@ -275,22 +364,34 @@ def pilot_guides(mi: Any, scene: Any, depths: list[int], spl: int, max_depth: in
             bu = np.minimum((ub_np * m).astype(np.int64), m - 1)
             bv = np.minimum((vb_np * m).astype(np.int64), m - 1)
             pg_b = np.take_along_axis(grid_p.reshape(c, -1), bu * m + bv, axis=1) * (m * m)
-            a, gn = choose_alpha(
+            choice = choose_alpha(
                 np.concatenate([g_np, gb_np], 1),
                 np.concatenate([per_pixel * q_np + nb * pb_np, per_pixel * qb_np + nb * pbb_np],
                                1),
                 np.concatenate([pb_np, pbb_np], 1),
-                np.concatenate([p_sq * q_np, pg_b * qb_np], 1), alpha_max, delta_np)
-            alpha[d][start:start + c] = np.where(ok, a, 0.0)
-            gain[d][start:start + c] = np.where(ok, gn, 1.0)
+                np.concatenate([p_sq * q_np, pg_b * qb_np], 1), alpha_max, delta_np,
+                z=alpha_z, groups=groups)
+            alpha[d][start:start + c] = np.where(ok, choice.alpha, 0.0)
+            gain[d][start:start + c] = np.where(ok, choice.gain, 1.0)
+            mu2 = np.square(choice.mean)
+            var0[d][start:start + c] = np.where(ok, np.maximum(choice.m2_0 - mu2, 0.0), 0.0)
+            var1[d][start:start + c] = np.where(ok, np.maximum(choice.m2 - mu2, 0.0), 0.0)
+            w_rel[start:start + c] = np.where(ok, 1.0 / (mu2 + EPSILON), 0.0)
     elapsed = time.perf_counter() - t0
     out = {}
     for d in depths:
         a = alpha[d][valid]
         stats = {"pilot_depth": d_max, "samples_per_leaf": spl, "rays": rays,
+                 "target": target, "frame": frame,
                  "pilot_s": elapsed, "alpha_mean": float(a.mean()) if a.size else 0.0,
                  "alpha_zero_fraction": float((a == 0).mean()) if a.size else 1.0,
-                 "m2_ratio_median": float(np.median(gain[d][valid])) if a.size else 1.0}
+                 "m2_ratio_median": float(np.median(gain[d][valid])) if a.size else 1.0,
+                 "alpha_z": alpha_z,
+                 # The rMSE the pilot predicts for the guided first bounce, over BSDF sampling's
+                 # (NEE and pixel-footprint noise, unchanged by guiding, are left out of both).
+                 "first_bounce_variance_ratio": float((w_rel * var1[d]).sum()
+                                                      / (w_rel * var0[d]).sum())
+                 if (w_rel * var0[d]).sum() > 0 else 1.0}
         out[d] = PilotGuide(d, hier[d], values[d], alpha[d], normals, valid, width, height,
-                            stats=stats)
+                            var_bsdf=var0[d], var_guided=var1[d], frame=frame, stats=stats)
     return out

@@ -261,7 +261,10 @@ def _error_vs_time(path: Path, report: Mapping[str, Any]) -> None:
     ax = fig.add_subplot()
     plotted = 0
     for name, entries in report["methods"].items():
-        pts = [(_num(e.get("time_s")), _num(e.get("rmse"))) for e in entries]
+        # Over repeats the curve is the mean rMSE (a user's expected error) at the mean time.
+        pts = [(_num(e.get("time_s")), _num((e.get("comparison") or {}).get("rmse_mean",
+                                                                          e.get("rmse"))))
+               for e in entries]
         good = [(t, e) for t, e in pts if math.isfinite(t) and t > 0 and math.isfinite(e) and e > 0]
         left = len(pts) - len(good)
         if not good:
@@ -324,6 +327,41 @@ def _repeats_table(cells: Mapping[str, Mapping[float, Mapping[str, Any]]], budge
     return lines
 
 
+def _comparison_table(cells: Mapping[str, Mapping[float, Mapping[str, Any]]],
+                      budgets: list[float], head: str, rule: str) -> list[str]:
+    """With repeated runs: mean and median rMSE over the repeats, the ratio of means to the
+    baseline with its paired bootstrap interval, and whether the difference is resolved."""
+    comps = {name: {b: e.get("comparison") for b, e in row.items()} for name, row in cells.items()}
+    if not any(c and c.get("repeats", 1) > 1 for row in comps.values() for c in row.values()):
+        return []
+    lines = ["", f"## Over the repeats: mean rMSE (median), and the ratio of means to {BASELINE} "
+             "with its paired bootstrap interval", "", head, rule]
+    needs = []
+    for name, row in comps.items():
+        out = []
+        for b in budgets:
+            c = row.get(b)
+            if not c:
+                out.append("-")
+                continue
+            text = f"{_g(c['rmse_mean'])} ({_g(c['rmse_median'])})"
+            if "ratio_of_means" in c:
+                lo, hi = (_num(x) for x in c["interval"])
+                level = round(100 * _num(c["level"]))
+                text += (f"; {_num(c['ratio_of_means']):.2f} [{lo:.2f}, {hi:.2f}] {level} %: "
+                         f"{c['verdict']}")
+                if c.get("repeats_for_15pct"):
+                    needs.append(c["repeats_for_15pct"])
+            out.append(text)
+        lines.append(f"| {name} | " + " | ".join(out) + " |")
+    if needs:
+        n = max(comps[BASELINE][budgets[0]]["repeats"] if comps.get(BASELINE) else 0, 1)
+        lines += ["", f"With this spread, resolving a 15 % difference takes about "
+                  f"{int(np.median(needs))} repeats (median over methods and budgets; "
+                  f"{max(needs)} at most); this run has {n}."]
+    return lines
+
+
 def _markdown(report: Mapping[str, Any], names: list[str], images: set[str],
               guides: set[str], nonfinite: Mapping[str, int]) -> str:
     ref = report["reference"]
@@ -362,6 +400,7 @@ def _markdown(report: Mapping[str, Any], names: list[str], images: set[str],
                 text += f" ({_num(e['rmse']) / pt:.3g})"
             out.append(text)
         lines.append(f"| {name} | " + " | ".join(out) + " |")
+    lines += _comparison_table(cells, budgets, head, rule)
     lines += _repeats_table(cells, budgets, head, rule)
     lines += ["", "## Samples per pixel (measured time)", "", head, rule]
     for name, row in cells.items():

@@ -22,7 +22,8 @@ import numpy as np
 from tqdm import tqdm
 
 from pipeline.errors import InputError
-from pipeline.eval.methods import METHODS, EvalContext, make_method
+from pipeline.eval.methods import METHODS, EvalContext, GuideConfig, Oracle, make_method
+from pipeline.eval.pilot import FRAMES, TARGETS
 from pipeline.seeds import uint32_seed
 
 
@@ -43,13 +44,25 @@ class SceneOptions:
     oracle_spl: int = 2
     samples_depth: int = 2
     samples_spl: int = 2
-    alpha_max: float = 0.8
+    guide_target: str = GuideConfig.target
+    """What the oracles and ``samples`` guide toward: "T" or "L" (``methods.GuideConfig``)."""
+    guide_frame: str = GuideConfig.frame
+    """Their guide's frame: "pixel", "vertex" or "tile"."""
+    alpha_max: float = GuideConfig.alpha_max
+    alpha_z: float = GuideConfig.alpha_z
+    """Shrinkage of the selection probability toward 0 (0: the plain argmin)."""
+    gate: bool = GuideConfig.gate
+    """Render with ``path`` where the guide promises no gain at its measured cost."""
     allow_missing_textures: bool = False
     repeats: int = 1
     """Independent runs of every method at every budget (seeds differ; the reference is one):
     the report's entry is the run with the median rMSE, the others are listed with it."""
     test_block: int = 8
+    """Side in pixels of the blocks the unbiasedness test compares."""
     test_alpha: float = 0.01
+    """The unbiasedness test's family-wise false-alarm rate."""
+    test_luminance: bool = False
+    """Test the luminance of each block (one test a block) rather than each channel."""
     progress: bool = True
 
 
@@ -59,6 +72,14 @@ def check_options(o: SceneOptions) -> None:
         raise InputError(f"--width/--height: at least 4 pixels, got {o.width} x {o.height}")
     if o.max_depth < 2 and o.max_depth != -1:
         raise InputError(f"--max-depth = {o.max_depth}: the guide needs a bounce (>= 2)")
+    if o.guide_target not in TARGETS or o.guide_frame not in FRAMES:
+        raise InputError(f"--guide-target/--guide-frame = {o.guide_target}/{o.guide_frame}: "
+                         f"expected one of {TARGETS} / {FRAMES}")
+    if not (0.0 <= o.alpha_max < 1.0) or not (o.alpha_z >= 0.0):
+        raise InputError(f"--alpha-max = {o.alpha_max} (in [0, 1)), --alpha-z = {o.alpha_z} "
+                         "(>= 0)")
+    if o.test_block < 1:
+        raise InputError(f"--test-block = {o.test_block}: at least 1 pixel")
     if o.repeats < 1:
         raise InputError(f"--repeats = {o.repeats}: at least 1")
     if o.reference_spp < 16:
@@ -122,17 +143,18 @@ def _choose_pixel(mi: Any, scene: Any, seed: int) -> tuple[int, int]:
     return k % w, k // w
 
 
-def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) -> dict[str, Any]:
-    """Evaluate every method of ``o`` on scene ``spec``; write the report under ``out``."""
+def scene_and_reference(spec: str, out: Path, o: SceneOptions, cache: Path | None
+                        ) -> tuple[Any, Any, Any, Any]:
+    """Import ``spec`` into ``out/scene`` and load it; render or load its cached reference.
+
+    Returns (mi, scene, reference ``metrics.Rounds``, ``report.ReferenceResult``)."""
     from pipeline.eval import metrics, report
     from pipeline.eval.reference import reference_key, reference_rounds
     from pipeline.render.scenes import load_scene
     from pipeline.render.variant import init_mitsuba
 
-    check_options(o)
-    out = Path(out)
     mi = init_mitsuba(o.variant, source="--variant")
-    xml, assets = prepare_scene(spec, out / "scene", o)
+    xml, assets = prepare_scene(spec, Path(out) / "scene", o)
     if xml is None:  # the built-in Cornell box, with the same box filter as imported scenes
         d = mi.cornell_box()
         d["sensor"]["film"].update({"width": o.width, "height": o.height or o.width,
@@ -145,7 +167,6 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
     w, h = (int(x) for x in scene.sensors()[0].film().size())
     key = reference_key(key_src[0], key_src[1], (w, h), o.reference_spp, o.max_depth,
                         o.variant, o.seed) + ("-" + spec if xml is None else "")
-
     t0 = time.perf_counter()
     with tqdm(total=16, desc="reference", unit="round", disable=not o.progress) as bar:
         ref_rounds, ref_spp_round, cached = reference_rounds(
@@ -153,26 +174,45 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
             on_round=lambda k: bar.update(1))
         bar.update(16 - bar.n)
     ref = metrics.Rounds(ref_rounds)
-    ref_mean = ref.mean
     ref_result = report.ReferenceResult(
         spp=int(ref_rounds.shape[0] * ref_spp_round),
         rmse_estimate=metrics.rmse_estimate(ref),
         extra={"rounds": int(ref_rounds.shape[0]), "cached": cached, "cache_key": key,
                "time_s": time.perf_counter() - t0 if not cached else None})
+    return mi, scene, ref, ref_result
+
+
+def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) -> dict[str, Any]:
+    """Evaluate every method of ``o`` on scene ``spec``; write the report under ``out``."""
+    from pipeline.eval import comparison, metrics, report
+
+    check_options(o)
+    out = Path(out)
+    mi, scene, ref, ref_result = scene_and_reference(spec, out, o, cache)
+    ref_mean = ref.mean
+    w, h = (int(x) for x in scene.sensors()[0].film().size())
 
     pixel = _choose_pixel(mi, scene, o.seed)
     ec = EvalContext(mi, scene, o.max_depth, o.seed, pixel, oracle_spl=o.oracle_spl,
                      samples_depth=o.samples_depth, samples_spl=o.samples_spl,
-                     alpha_max=o.alpha_max)
+                     guide=GuideConfig(o.guide_target, o.guide_frame, o.alpha_max, o.alpha_z,
+                                       o.gate))
+    ref_lum = ref.stacked().reshape(ref.count, -1, 3) @ metrics.LUMINANCE
+    ec.pt_variance = ref_lum.var(axis=0, ddof=1) * (ref_result.spp / ref.count)
+    ec.ref_luminance = ref_lum.mean(axis=0)
     methods = [make_method(m) for m in o.methods]
     results, finals, tests, squares = [], {}, {}, {}
     budgets = sorted(float(b) for b in o.budgets)
-    if any(m.name.startswith("oracle") for m in methods):
-        with tqdm(total=1, desc="oracle GT (not timed)", disable=not o.progress) as bar:
-            ec.oracle_guides()
+    oracles = [m for m in methods if isinstance(m, Oracle)]
+    with tqdm(total=len(oracles), desc="oracle GT (not timed)",
+              disable=not (o.progress and oracles)) as bar:
+        for m in oracles:
+            m.guide(ec)
             bar.update(1)
+    test_rounds: dict[str, list[np.ndarray]] = {m.name: [] for m in methods}
     for bi, budget in enumerate(budgets):
         runs: dict[str, list[report.MethodResult]] = {m.name: [] for m in methods}
+        last = bi == len(budgets) - 1
         # Repeats outside, methods inside: the machine's drift falls on every method alike.
         for r in range(o.repeats):
             for m in methods:
@@ -191,24 +231,39 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
                     extra={"rmse_excess": max(err - ref_result.rmse_estimate, 0.0),
                            "rounds": len(run.rounds), "spp_round": run.spp_round,
                            "preprocess_s": run.preprocess_s, "repeat": r, **run.extra}))
-                if bi == len(budgets) - 1 and r == 0:
-                    finals[m.name] = img
-                    if len(run.rounds) >= 2:
-                        tests[m.name] = metrics.unbiasedness_test(
-                            metrics.Rounds(np.stack(run.rounds)), ref, o.test_block,
-                            o.test_alpha)
-                    sq = m.guide_square(ec)
-                    if sq is not None:
-                        squares[m.name] = sq
+                if last:
+                    # Every repeat's rounds are independent draws of the same unbiased
+                    # estimator: the test pools them (more samples see more of a heavy tail).
+                    test_rounds[m.name] += run.rounds
+                    if r == 0:
+                        finals[m.name] = img
+                        sq = m.guide_square(ec)
+                        if sq is not None:
+                            squares[m.name] = sq
+        base = [x.rmse for x in runs.get(report.BASELINE, [])]
         for m in methods:
-            results.append(_median_run(runs[m.name]))
+            errs = [x.rmse for x in runs[m.name]]
+            res = _median_run(runs[m.name])
+            res.extra["comparison"] = (
+                comparison.compare_to_baseline(errs, base, seed=uint32_seed(o.seed, "boot"))
+                if base and m.name != report.BASELINE else comparison.summarize(errs))
+            results.append(res)
+    for name, rounds in test_rounds.items():
+        if len(rounds) >= 2:
+            tests[name] = metrics.unbiasedness_test(
+                metrics.Rounds(np.stack(rounds)), ref, o.test_block, o.test_alpha,
+                luminance=o.test_luminance)
     rep = report.build_report(
         spec, ref_result, results, tests, resolution=(w, h), max_depth=o.max_depth, pixel=pixel,
         extra={"options": {"reference_spp": o.reference_spp, "seed": o.seed,
                            "repeats": o.repeats,
                            "variant": o.variant, "oracle_spl": o.oracle_spl,
                            "samples_depth": o.samples_depth, "samples_spl": o.samples_spl,
-                           "alpha_max": o.alpha_max},
+                           "guide": {"target": o.guide_target, "frame": o.guide_frame,
+                                     "alpha_max": o.alpha_max, "alpha_z": o.alpha_z,
+                                     "gate": o.gate},
+                           "test": {"block": o.test_block, "luminance": o.test_luminance,
+                                    "alpha": o.test_alpha}},
                "oracle_gt_s": ec.oracle_s})
     return report.write_report(out, rep, finals, ref_mean, squares, pixel)
 

@@ -70,7 +70,10 @@ class EvalStage(Stage):
                          methods=tuple(cfg.methods), seed=ctx.seed32("eval"),
                          variant=m.render.variant, oracle_spl=cfg.oracle_spl,
                          samples_depth=cfg.samples_depth, samples_spl=cfg.samples_spl,
-                         alpha_max=cfg.alpha_max, repeats=cfg.repeats, progress=False)
+                         alpha_max=cfg.alpha_max, alpha_z=cfg.alpha_z,
+                         guide_target=cfg.guide_target, guide_frame=cfg.guide_frame,
+                         gate=cfg.gate, test_block=cfg.test_block, repeats=cfg.repeats,
+                         progress=False)
         cache = ctx.out_dir.parent / ".reference-cache"
         evaluate_scene(spec, ctx.out_dir, o, cache)
 

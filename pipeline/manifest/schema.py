@@ -315,6 +315,17 @@ class EvalConfig(Section):
     samples_depth: int = Field(2, ge=1, le=3, description="'samples': uniform partition depth.")
     samples_spl: int = Field(2, ge=1, le=64, description="'samples': samples per block.")
     alpha_max: float = Field(0.8, ge=0, lt=1, description="Largest guide selection probability.")
+    alpha_z: float = Field(0.0, ge=0, description="Shrinkage of the selection probability: "
+                           "alpha leaves 0 only where the pilot's gain exceeds z standard "
+                           "errors.")
+    guide_target: Literal["T", "L"] = Field("T", description="What the oracles and 'samples' "
+                                            "guide toward: T (what NEE misses) or L (all).")
+    guide_frame: Literal["pixel", "vertex", "tile"] = Field(
+        "vertex", description="The guide's frame: the pixel centre's vertex, each path's own "
+        "vertex (where it agrees with the pixel's), or the tile's mean normal.")
+    gate: bool = Field(True, description="Render with path where the guide promises no gain "
+                       "at its measured cost.")
+    test_block: int = Field(8, ge=1, description="Pixel block side of the unbiasedness test.")
     repeats: int = Field(1, ge=1, le=100, description="Independent runs per method and budget; "
                          "the report keeps the median-rMSE run and lists them all.")
 
@@ -328,10 +339,17 @@ class EvalConfig(Section):
     @field_validator("methods")
     @classmethod
     def _known(cls, v: list[str]) -> list[str]:
-        known = {"pt", "sdtree", "oracle-d1", "oracle-d2", "oracle-d3", "samples"}
-        bad = [m for m in v if m not in known]
+        from pipeline.eval.methods import METHODS, make_method
+
+        bad = []
+        for m in v:
+            try:
+                make_method(m)
+            except ValueError:
+                bad.append(m)
         if bad or len(set(v)) != len(v):
-            raise ValueError(f"unknown or repeated methods {bad or v} (known: {sorted(known)})")
+            raise ValueError(f"unknown or repeated methods {bad or v} (known: {list(METHODS)}, "
+                             "oracle-dD-L, oracle-dD-vertex, oracle-dD-tile, ...)")
         return v
 
 

@@ -172,12 +172,12 @@ def test_choose_alpha_on_synthetic_integrands():
     g = np.stack([np.where(peak, 1.0, 0.0),  # all of it where the guide is: guide
                   np.ones(s),  # follows the BSDF: no guide
                   np.zeros(s)])  # nothing: no guide
-    a, gain = choose_alpha(g, s * q, p_bsdf, p_guide, alpha_max=0.8)
+    a, gain, *_ = choose_alpha(g, s * q, p_bsdf, p_guide, alpha_max=0.8)
     assert a[0] == pytest.approx(0.8) and gain[0] < 0.3
     assert a[1] == 0.0 and gain[1] == 1.0
     assert a[2] == 0.0
     # A delta lobe carrying most of the second moment: guiding only makes it 1 / (1 - alpha).
-    a, _ = choose_alpha(g[:1], s * q[:1], p_bsdf[:1], p_guide[:1], 0.8, delta=np.array([10.0]))
+    a, *_ = choose_alpha(g[:1], s * q[:1], p_bsdf[:1], p_guide[:1], 0.8, delta=np.array([10.0]))
     assert a[0] < 0.3
 
 

@@ -184,8 +184,11 @@ def test_unbiasedness_result_format_and_edge_cases():
     image = rng.uniform(0, 1, size=(4, 20, 20, 3))
     image[:, :8, :8] = 0.0  # one black block in every round of both: skipped
     result = unbiasedness_test(Rounds(image), Rounds(image + 0.0), block=8, alpha=0.01)
-    assert set(result) == {"test", "block", "blocks", "skipped", "nonfinite", "rounds", "min_p",
-                           "max_abs_t", "level", "false_alarm_rate", "passed"}
+    assert set(result) == {"test", "block", "channels", "blocks", "skipped", "nonfinite",
+                           "rounds", "min_p", "max_abs_t", "level", "false_alarm_rate", "passed"}
+    assert result["channels"] == "rgb"
+    lum = unbiasedness_test(Rounds(image), Rounds(image + 0.0), block=8, luminance=True)
+    assert lum["channels"] == "luminance" and lum["blocks"] == 9 - 1  # one test a block
     assert result["test"] == "welch-t over pixel blocks"
     assert result["skipped"] == 3 and result["blocks"] == 9 * 3 - 3
     assert result["rounds"] == [4, 4] and result["passed"] and result["min_p"] == 1.0

@@ -1,0 +1,81 @@
+"""Benchmark: the false-alarm rate of the unbiasedness test, pt against pt (DESIGN.md section 8).
+
+An unbiased method must pass the test with probability ``1 - alpha``. On scenes whose error is
+carried by rare, huge samples (caustics, small bright lamps) a t-test of block means can reject
+far more often. Here Mitsuba's ``path`` (the reference's own estimator) is rendered with
+``--seeds`` independent seeds, ``--rounds`` rounds of ``--spp-round`` spp each, and every
+configuration of the test (block size, RGB or luminance) is run on each against the scene's
+cached reference. Reported per configuration: the rejections, their fraction with a 95 %
+Clopper-Pearson interval, and the quantiles of the family-wise p-values ``1 - (1 - min p)^m``,
+which are uniform for a test that holds its level.
+"""
+
+from __future__ import annotations
+
+import statistics
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from pipeline.eval.budget import render_image
+from pipeline.eval.metrics import Rounds, unbiasedness_test
+from pipeline.seeds import uint32_seed
+
+
+def parse_tests(text: str) -> list[tuple[int, bool]]:
+    """'8:rgb,16:lum' -> [(8, False), (16, True)]."""
+    out = []
+    for part in text.split(","):
+        block, _, ch = part.strip().partition(":")
+        if not block.isdigit() or int(block) < 1 or ch not in ("rgb", "lum"):
+            raise ValueError(f"--tests: {part!r} is not BLOCK:rgb or BLOCK:lum")
+        out.append((int(block), ch == "lum"))
+    return out
+
+
+def family_p(test: dict[str, Any]) -> float:
+    """The family-wise (Sidak-adjusted) p-value of one test result."""
+    m = max(int(test["blocks"]), 1)
+    return float(-np.expm1(m * np.log1p(-min(float(test["min_p"]), 1.0 - 1e-16))))
+
+
+def bench_unbiasedness(scene_spec: str, out: Path, cache: Path | None, *, width: int = 96,
+                       max_depth: int = 8, reference_spp: int = 65536, seeds: int = 40,
+                       rounds: int = 8, spp_round: int = 64,
+                       tests: list[tuple[int, bool]] | None = None, alpha: float = 0.01,
+                       variant: str = "llvm_ad_rgb", seed: int = 0) -> dict[str, Any]:
+    from pipeline.eval.scene_eval import SceneOptions, scene_and_reference
+
+    tests = tests or [(8, False), (16, True)]
+    o = SceneOptions(width=width, max_depth=max_depth, reference_spp=reference_spp,
+                     variant=variant, seed=seed, progress=False)
+    mi, scene, ref, ref_result = scene_and_reference(scene_spec, out, o, cache)
+    integrator = mi.load_dict({"type": "path", "max_depth": max_depth})
+    results: dict[str, list[dict[str, Any]]] = {f"{b}:{'lum' if lum else 'rgb'}": []
+                                               for b, lum in tests}
+    for s in range(seeds):
+        imgs = np.stack([render_image(mi, scene, integrator, spp_round,
+                                      uint32_seed(seed, "false-alarm", s, k))
+                         for k in range(rounds)])
+        method = Rounds(imgs)
+        for (b, lum), key in zip(tests, results, strict=True):
+            results[key].append(unbiasedness_test(method, ref, b, alpha, luminance=lum))
+    configs = {}
+    for key, rs in results.items():
+        rejected = sum(not r["passed"] for r in rs)
+        lo, hi = stats.binomtest(rejected, len(rs)).proportion_ci(0.95, "exact")
+        fp = np.array([family_p(r) for r in rs])
+        configs[key] = {"tests": len(rs), "rejected": rejected,
+                        "rejection_rate": rejected / len(rs), "rate_ci95": [lo, hi],
+                        "blocks": rs[0]["blocks"], "level": rs[0]["level"],
+                        "family_p_quantiles": {str(q): float(np.quantile(fp, q))
+                                               for q in (0.01, 0.05, 0.1, 0.5)},
+                        "family_p_below": {str(t): float(np.mean(fp < t))
+                                           for t in (0.01, 0.05, 0.1, 0.5)},
+                        "median_min_p": statistics.median(float(r["min_p"]) for r in rs)}
+    return {"bench": "unbiasedness", "scene": scene_spec, "variant": variant,
+            "image": list(ref.shape[1::-1]), "max_depth": max_depth,
+            "reference": ref_result.to_json(), "seeds": seeds, "rounds": rounds,
+            "spp_round": spp_round, "alpha": alpha, "configs": configs}
