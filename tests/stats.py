@@ -13,8 +13,9 @@ def chi2_pvalue(observed: np.ndarray, expected: np.ndarray) -> tuple[float, int]
     Cells are sorted by expected count first (as mitsuba.chi2.ChiSquareTest does). A sample in a
     cell of expected count zero is an immediate failure (p = 0).
     """
-    import mitsuba as mi
+    from pipeline.render.variant import init_mitsuba
 
+    mi = init_mitsuba("llvm_ad_rgb")  # the test suite's variant (a no-op once it is set)
     observed = np.asarray(observed, dtype=np.float64).ravel()
     expected = np.asarray(expected, dtype=np.float64).ravel()
     if np.any((expected == 0) & (observed > 0)):

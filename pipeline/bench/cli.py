@@ -62,7 +62,8 @@ def _bench_unbiasedness(args: argparse.Namespace) -> int:
     r = bench_unbiasedness(args.scene, Path(args.out), Path(args.cache), width=args.width,
                            max_depth=args.max_depth, reference_spp=args.reference_spp,
                            seeds=args.seeds, rounds=args.rounds, spp_round=args.spp_round,
-                           tests=parse_tests(args.tests), variant=args.variant, seed=args.seed)
+                           tests=parse_tests(args.tests), method=args.method,
+                           variant=args.variant, seed=args.seed)
     line = "; ".join(f"{k}: {c['rejected']}/{c['tests']} rejected (level {r['alpha']:g})"
                      for k, c in r["configs"].items())
     return _report(args, r, f"{r['scene']}: {line}")
@@ -146,14 +147,15 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
                     "an unbiased method is rejected at the test's level.")
     _common(u)
     u.add_argument("--out", default="runs/bench-unbiasedness", help="scene import folder")
+    u.add_argument("--method", default="pt", help="pt (default) or an oracle, e.g. oracle-d3")
     u.add_argument("--cache", default="runs/eval-cache", help="reference cache (eval-scene's)")
     u.add_argument("--width", type=int, default=96, help="image width (default 96)")
     u.add_argument("--reference-spp", type=int, default=65536)
     u.add_argument("--seeds", type=int, default=40, help="independent pt runs (default 40)")
     u.add_argument("--rounds", type=int, default=8, help="rounds per run (default 8)")
     u.add_argument("--spp-round", type=int, default=64, help="spp per round (default 64)")
-    u.add_argument("--tests", default="8:rgb,16:lum",
-                   help="test configurations BLOCK:rgb|lum,... (default %(default)s)")
+    u.add_argument("--tests", default="8:rgb,16:lum,16:lum:floor",
+                   help="test configurations BLOCK:rgb|lum[:floor],... (default %(default)s)")
     u.set_defaults(bench_func=_bench_unbiasedness)
     f = bsub.add_parser(
         "fireflies", help="where a guided method's excess error comes from (pixels, samples)",

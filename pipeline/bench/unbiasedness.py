@@ -4,10 +4,10 @@ An unbiased method must pass the test with probability ``1 - alpha``. On scenes 
 carried by rare, huge samples (caustics, small bright lamps) a t-test of block means can reject
 far more often. Here Mitsuba's ``path`` (the reference's own estimator) is rendered with
 ``--seeds`` independent seeds, ``--rounds`` rounds of ``--spp-round`` spp each, and every
-configuration of the test (block size, RGB or luminance) is run on each against the scene's
-cached reference. Reported per configuration: the rejections, their fraction with a 95 %
-Clopper-Pearson interval, and the quantiles of the family-wise p-values ``1 - (1 - min p)^m``,
-which are uniform for a test that holds its level.
+configuration of the test (block size, RGB or luminance, the reference's variance as a floor)
+is run on each against the scene's cached reference. Reported per configuration: the
+rejections, their fraction with a 95 % Clopper-Pearson interval, and the quantiles of the
+family-wise p-values ``1 - (1 - min p)^m``, which are uniform for a test that holds its level.
 """
 
 from __future__ import annotations
@@ -24,14 +24,16 @@ from pipeline.eval.metrics import Rounds, unbiasedness_test
 from pipeline.seeds import uint32_seed
 
 
-def parse_tests(text: str) -> list[tuple[int, bool]]:
-    """'8:rgb,16:lum' -> [(8, False), (16, True)]."""
+def parse_tests(text: str) -> list[tuple[int, bool, bool]]:
+    """'8:rgb,16:lum:floor' -> [(8, False, False), (16, True, True)]: block, luminance, the
+    reference's variance as a floor (``metrics.unbiasedness_test``'s ``spp``)."""
     out = []
     for part in text.split(","):
-        block, _, ch = part.strip().partition(":")
-        if not block.isdigit() or int(block) < 1 or ch not in ("rgb", "lum"):
-            raise ValueError(f"--tests: {part!r} is not BLOCK:rgb or BLOCK:lum")
-        out.append((int(block), ch == "lum"))
+        block, ch, *rest = part.strip().split(":")
+        if (not block.isdigit() or int(block) < 1 or ch not in ("rgb", "lum")
+                or rest not in ([], ["floor"])):
+            raise ValueError(f"--tests: {part!r} is not BLOCK:rgb|lum[:floor]")
+        out.append((int(block), ch == "lum", rest == ["floor"]))
     return out
 
 
@@ -44,24 +46,39 @@ def family_p(test: dict[str, Any]) -> float:
 def bench_unbiasedness(scene_spec: str, out: Path, cache: Path | None, *, width: int = 96,
                        max_depth: int = 8, reference_spp: int = 65536, seeds: int = 40,
                        rounds: int = 8, spp_round: int = 64,
-                       tests: list[tuple[int, bool]] | None = None, alpha: float = 0.01,
+                       tests: list[tuple[int, bool, bool]] | None = None,
+                       alpha: float = 0.01, method: str = "pt",
                        variant: str = "llvm_ad_rgb", seed: int = 0) -> dict[str, Any]:
+    """``method``: "pt", or an oracle of the harness (its guide as ``eval-scene`` makes it,
+    rendered without the gate), to tell a bias (rejections that grow with the spp) from a
+    heavy tail (rejections that do not)."""
+    from pipeline.eval.methods import EvalContext, Oracle, _guided_integrator, make_method
     from pipeline.eval.scene_eval import SceneOptions, scene_and_reference
 
-    tests = tests or [(8, False), (16, True)]
+    tests = tests or [(8, False, False), (16, True, True)]
     o = SceneOptions(width=width, max_depth=max_depth, reference_spp=reference_spp,
                      variant=variant, seed=seed, progress=False)
     mi, scene, ref, ref_result = scene_and_reference(scene_spec, out, o, cache)
-    integrator = mi.load_dict({"type": "path", "max_depth": max_depth})
-    results: dict[str, list[dict[str, Any]]] = {f"{b}:{'lum' if lum else 'rgb'}": []
-                                               for b, lum in tests}
+    if method == "pt":
+        integrator = mi.load_dict({"type": "path", "max_depth": max_depth})
+    else:
+        m = make_method(method)
+        if not isinstance(m, Oracle):
+            raise ValueError(f"--method {method}: pt or an oracle")
+        w, h = (int(x) for x in scene.sensors()[0].film().size())
+        ec = EvalContext(mi, scene, max_depth, seed, (w // 2, h // 2))
+        integrator = _guided_integrator(ec, m.guide(ec))
+    results: dict[str, list[dict[str, Any]]] = {
+        f"{b}:{'lum' if lum else 'rgb'}" + (":floor" if fl else ""): [] for b, lum, fl in tests}
     for s in range(seeds):
         imgs = np.stack([render_image(mi, scene, integrator, spp_round,
                                       uint32_seed(seed, "false-alarm", s, k))
                          for k in range(rounds)])
         method = Rounds(imgs)
-        for (b, lum), key in zip(tests, results, strict=True):
-            results[key].append(unbiasedness_test(method, ref, b, alpha, luminance=lum))
+        spp = (rounds * spp_round, ref_result.spp)
+        for (b, lum, fl), key in zip(tests, results, strict=True):
+            results[key].append(unbiasedness_test(method, ref, b, alpha, luminance=lum,
+                                                  spp=spp if fl else None))
     configs = {}
     for key, rs in results.items():
         rejected = sum(not r["passed"] for r in rs)
@@ -75,7 +92,7 @@ def bench_unbiasedness(scene_spec: str, out: Path, cache: Path | None, *, width:
                         "family_p_below": {str(t): float(np.mean(fp < t))
                                            for t in (0.01, 0.05, 0.1, 0.5)},
                         "median_min_p": statistics.median(float(r["min_p"]) for r in rs)}
-    return {"bench": "unbiasedness", "scene": scene_spec, "variant": variant,
+    return {"bench": "unbiasedness", "scene": scene_spec, "method": method, "variant": variant,
             "image": list(ref.shape[1::-1]), "max_depth": max_depth,
             "reference": ref_result.to_json(), "seeds": seeds, "rounds": rounds,
             "spp_round": spp_round, "alpha": alpha, "configs": configs}

@@ -12,38 +12,79 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.directions import blocks as B
-from pipeline.directions.guiding import LeafDistribution, probabilities_from_cdf
+from pipeline.directions.guiding import (
+    DEFAULT_FLOOR,
+    LeafDistribution,
+    leaf_probabilities,
+    probabilities_from_cdf,
+)
+from pipeline.directions.hierarchy import Hierarchy
 
 
 class LeafDistributionDr:
     """Dr.Jit arrays of a LeafDistribution: sample and pdf per lane, pixel index per lane."""
 
     def __init__(self, dist: LeafDistribution) -> None:
+        self._setup(dist.hierarchy, lambda rows: dist.cdf[rows], dist.pixels)
+
+    @classmethod
+    def from_values(cls, hierarchy: Hierarchy, values: np.ndarray,
+                    floor: float = DEFAULT_FLOOR) -> LeafDistributionDr:
+        """``LeafDistributionDr(LeafDistribution(hierarchy, values, floor))`` without the float64
+        tables, a block of pixels at a time (a depth-3 guide of a 96 x 54 film has 21 M leaves:
+        whole-array passes cost seconds, mostly in fresh memory)."""
+        depth = hierarchy.leaves[0]
+        areas = B.block_area(depth)
+        values = np.asarray(values)
+        if values.ndim != 2 or values.shape[1] != hierarchy.n_leaves:
+            raise ValueError(f"values must be (pixels, {hierarchy.n_leaves}), got {values.shape}")
+
+        def cdf(rows: slice) -> np.ndarray:
+            w = leaf_probabilities(values[rows], areas, floor)
+            return np.cumsum(w, axis=1, out=w)
+
+        obj = cls.__new__(cls)
+        obj._setup(hierarchy, cdf, values.shape[0])
+        return obj
+
+    def _setup(self, hierarchy: Hierarchy, cdf_rows, pixels: int) -> None:
+        """Float32 tables from the float64 CDF rows ``cdf_rows(slice)`` (non-decreasing)."""
         import drjit as dr
         import mitsuba as mi
 
         self._dr, self._mi = dr, mi
-        k = dist.hierarchy.n_leaves
-        cdf32 = dist.cdf.astype(np.float32)
-        cdf32 = np.maximum.accumulate(cdf32, axis=1)
-        cdf32[:, -1] = 1.0
-        probs = probabilities_from_cdf(cdf32)
-        self.probs = probs
-        """(pixels, leaves) float64: the probabilities this float32 sampler realizes."""
-        density = (probs / dist.areas[None, :]).astype(np.float32)
-        inv_n = np.ldexp(1.0, -2 * dist.depth.astype(np.int64))
+        k = hierarchy.n_leaves
+        depth, iu, iv = hierarchy.leaves
+        areas = B.block_area(depth)
+        cdf32 = np.empty((pixels, k), np.float32)
+        density = np.empty((pixels, k), np.float32)
+        step = max(1, (1 << 20) // k)
+        for r0 in range(0, pixels, step):
+            rows = slice(r0, min(r0 + step, pixels))
+            # Rounding to float32 is monotone: the CDF stays non-decreasing.
+            c32 = np.minimum(cdf_rows(rows).astype(np.float32), np.float32(1.0))
+            c32[:, -1] = 1.0
+            cdf32[rows] = c32
+            density[rows] = probabilities_from_cdf(c32) / areas[None, :]
+        self._cdf32 = cdf32
+        inv_n = np.ldexp(1.0, -2 * depth.astype(np.int64))
         self.n_leaves = k
-        self.max_depth = dist.hierarchy.max_depth
+        self.max_depth = hierarchy.max_depth
         self.cdf = mi.Float(cdf32.ravel())
         self.density = mi.Float(density.ravel())
-        self.leaf_u0 = mi.Float((dist.iu * inv_n).astype(np.float32))
-        self.leaf_v0 = mi.Float((dist.iv * inv_n).astype(np.float32))
+        self.leaf_u0 = mi.Float((iu * inv_n).astype(np.float32))
+        self.leaf_v0 = mi.Float((iv * inv_n).astype(np.float32))
         self.leaf_size = mi.Float(inv_n.astype(np.float32))
         # Largest float32 inside each leaf: u0 + s * size can round up onto the next leaf's edge.
         below = np.float32(0.0)
-        self.leaf_u1 = mi.Float(np.nextafter(((dist.iu + 1) * inv_n).astype(np.float32), below))
-        self.leaf_v1 = mi.Float(np.nextafter(((dist.iv + 1) * inv_n).astype(np.float32), below))
-        self.table = mi.Int32(dist.hierarchy.node_table.ravel())
+        self.leaf_u1 = mi.Float(np.nextafter(((iu + 1) * inv_n).astype(np.float32), below))
+        self.leaf_v1 = mi.Float(np.nextafter(((iv + 1) * inv_n).astype(np.float32), below))
+        self.table = mi.Int32(hierarchy.node_table.ravel())
+
+    @property
+    def probs(self) -> np.ndarray:
+        """(pixels, leaves) float64: the probabilities this float32 sampler realizes."""
+        return probabilities_from_cdf(self._cdf32)
 
     def sample(self, pixel, s_leaf, s_uv, active=True):
         """(UInt32 pixel, Float, Point2f) -> (Point2f uv, Float pdf over the square)."""

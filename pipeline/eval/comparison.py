@@ -65,12 +65,20 @@ def repeats_for(lo: float, hi: float, n: int, difference: float = RESOLVE) -> in
 
 
 def compare_to_baseline(rmse: Sequence[float], base: Sequence[float], *, seed: int = 0,
-                        level: float = LEVEL) -> dict[str, Any]:
+                        level: float = LEVEL,
+                        trimmed: tuple[Sequence[float], Sequence[float]] | None = None
+                        ) -> dict[str, Any]:
     """Every statistic of one method against the baseline at one budget, JSON-ready:
     mean, median, ratio of means with its interval, whether it is resolved and which way, and
-    the repeats a 15 % difference would need at this spread."""
+    the repeats a 15 % difference would need at this spread. ``trimmed`` (the method's and the
+    baseline's trimmed rMSEs, paired likewise) adds the same ratio for the trimmed rMSE, which
+    rare huge samples sway less (a steadier comparison, but not a user's expected error)."""
     x = np.asarray(rmse, np.float64)
     ratio, lo, hi = ratio_of_means_interval(x, base, level=level, seed=seed)
+    extra = {}
+    if trimmed is not None:
+        rt, lt, ht = ratio_of_means_interval(trimmed[0], trimmed[1], level=level, seed=seed)
+        extra = {"trimmed_ratio_of_means": rt, "trimmed_interval": [lt, ht]}
     if math.isfinite(lo) and hi < 1.0:
         verdict = "better"
     elif math.isfinite(lo) and lo > 1.0:
@@ -82,7 +90,7 @@ def compare_to_baseline(rmse: Sequence[float], base: Sequence[float], *, seed: i
     return {"repeats": int(x.size), "rmse_mean": float(x.mean()),
             "rmse_median": float(np.median(x)), "ratio_of_means": ratio,
             "interval": [lo, hi], "level": level, "verdict": verdict,
-            "repeats_for_15pct": repeats_for(lo, hi, int(x.size))}
+            "repeats_for_15pct": repeats_for(lo, hi, int(x.size)), **extra}
 
 
 def summarize(rmse: Sequence[float]) -> dict[str, Any]:

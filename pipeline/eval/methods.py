@@ -206,68 +206,95 @@ class PathTracer(Method):
 
 
 def _guided_integrator(ec: EvalContext, guide: PilotGuide) -> Any:
+    from pipeline.directions.guiding_dr import LeafDistributionDr
     from pipeline.eval.guided import PixelGuide, register
 
     register()
     integrator = ec.mi.load_dict({"type": "guided", "max_depth": ec.max_depth})
-    integrator.set_guide(PixelGuide.from_numpy(guide.distribution(), guide.normals, guide.alpha,
+    dist = LeafDistributionDr.from_values(guide.hierarchy, guide.values, guide.floor)
+    integrator.set_guide(PixelGuide.from_numpy(dist, guide.normals, guide.alpha,
                                                guide.width, guide.height,
                                                vertex_frame=guide.frame == "vertex"))
     return integrator
 
 
-def gate(ec: EvalContext, guide: PilotGuide, integrator: Any, given: bool = False,
+def predicted_variance_ratio(guide: PilotGuide, v_pt: np.ndarray, ref_l: np.ndarray) -> float:
+    """The guided estimator's rMSE over path's at equal spp, as the pilot predicts it: with
+    ``v_pt`` the path tracer's variance per sample of each pixel (luminance), the pilot's
+    ``var_bsdf`` and ``var_guided`` of the first bounce replace their share of it,
+
+        sum w (max(v_pt - var_bsdf, 0) + var_guided) / sum w v_pt,   w = 1 / (ref^2 + 0.01)
+
+    (weights as the rMSE weighs pixels)."""
+    wt = np.where(guide.valid, 1.0 / (np.square(ref_l) + EPSILON), 0.0)
+    v_g = np.maximum(v_pt - guide.var_bsdf, 0.0) + guide.var_guided
+    return float((wt * v_g).sum() / max((wt * v_pt).sum(), 1e-300))
+
+
+def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
          rounds: int = 4) -> tuple[Any, dict[str, Any], list[tuple[int, np.ndarray]]]:
-    """The integrator to render with: ``integrator`` if guiding promises a gain, else ``path``.
+    """The integrator to render with: ``build()`` (the guided one) if guiding promises a gain
+    at its cost, else Mitsuba's ``path``; the decision, and the probe images it rendered.
 
-    A guide whose alpha is 0 everywhere cannot help, so it must not cost: ``path`` at once.
-    Otherwise both integrators render ``rounds`` short probe rounds (timed, counted in the
-    method's time; their images are kept as unbiased samples of the pixels). With ``V_pt`` the
-    path tracer's variance per sample of each pixel (luminance), the pilot's ``var_bsdf`` and
-    ``var_guided`` of the first bounce replace their share of it:
-
-        predicted = sum w (max(V_pt - var_bsdf, 0) + var_guided) / sum w V_pt,
-        w = 1 / (ref^2 + 0.01)                         (as the rMSE weighs pixels)
-
-    and guiding goes on where ``predicted * cost < 1`` (``cost``: the time per sample of the
-    guided integrator over path's). ``V_pt`` and ``ref`` are the reference's when ``given``
-    (an oracle: the GT is given) and ``ec`` has them, else the probe's path rounds'."""
+    A guide cannot help where its alpha is 0 everywhere, or where its predicted variance ratio
+    (``predicted_variance_ratio``) is at least 1: then ``path`` goes on without building the
+    guided integrator. Otherwise both render ``rounds`` short probe rounds, timed (the guided
+    one after a compile), and guiding goes on where ``predicted * cost < 1`` (``cost``: its
+    time per sample over path's). The probe images are unbiased samples of the pixels, kept by
+    the caller. ``v_pt`` comes from the reference when ``given`` (an oracle: the GT is given)
+    and ``ec`` has it, else from the path probe's rounds. All of it counts in the method's time.
+    """
     path = ec.mi.load_dict({"type": "path", "max_depth": ec.max_depth})
     if not np.any(guide.alpha > 0):
         return path, {"gate": "path", "gate_reason": "alpha is 0 everywhere"}, []
     w, h = ec.size
     spp = max(2, -(-(1 << 19) // (w * h * rounds)))  # about 2^19 paths a round
-    times, images = {}, {}
-    for name, integ in (("guided", integrator), ("path", path)):
-        render_image(ec.mi, ec.scene, integ, 1, uint32_seed(ec.seed, "gate-warm"))  # compile
+
+    def probe(integ: Any, name: str) -> tuple[float, list[np.ndarray]]:
         t0 = time.perf_counter()
-        images[name] = [render_image(ec.mi, ec.scene, integ, spp,
-                                     uint32_seed(ec.seed, "gate", name, k, guide.depth))
-                        for k in range(rounds)]
-        times[name] = time.perf_counter() - t0
-    cost = times["guided"] / max(times["path"], 1e-9)
+        imgs = [render_image(ec.mi, ec.scene, integ, spp,
+                             uint32_seed(ec.seed, "gate", name, k, guide.depth))
+                for k in range(rounds)]
+        return time.perf_counter() - t0, imgs
+
+    prior: list[tuple[int, np.ndarray]] = []
+    t_path = None
     if given and ec.pt_variance is not None:
         v_pt, ref_l, source = ec.pt_variance, ec.ref_luminance, "reference"
     else:
-        lum = np.stack(images["path"]).reshape(rounds, -1, 3) @ LUMINANCE
+        t_path, imgs = probe(path, "path")
+        prior += [(spp, img) for img in imgs]
+        lum = np.stack(imgs).reshape(rounds, -1, 3) @ LUMINANCE
         v_pt, ref_l, source = lum.var(axis=0, ddof=1) * spp, lum.mean(axis=0), "probe"
-    wt = np.where(guide.valid, 1.0 / (np.square(ref_l) + EPSILON), 0.0)
-    v_g = np.maximum(v_pt - guide.var_bsdf, 0.0) + guide.var_guided
-    predicted = float((wt * v_g).sum() / max((wt * v_pt).sum(), 1e-300))
+    predicted = predicted_variance_ratio(guide, v_pt, ref_l)
+    decision: dict[str, Any] = {"predicted_variance_ratio": predicted,
+                                "gate_variance_from": source}
+    if predicted >= 1.0:
+        return path, {"gate": "path", "gate_reason": "no gain predicted", **decision}, prior
+    integrator = build()
+    render_image(ec.mi, ec.scene, integrator, 1, uint32_seed(ec.seed, "gate-warm"))  # compile
+    t_guided, imgs = probe(integrator, "guided")
+    prior += [(spp, img) for img in imgs]
+    if t_path is None:
+        t_path, imgs = probe(path, "path")
+        prior += [(spp, img) for img in imgs]
+    cost = t_guided / max(t_path, 1e-9)
     use = predicted * cost < 1.0
-    prior = [(spp, img) for name in images for img in images[name]]
     return (integrator if use else path), {
-        "gate": "guided" if use else "path", "predicted_variance_ratio": predicted,
-        "cost_ratio": cost, "gate_variance_from": source, "gate_probe_spp": 2 * rounds * spp}, prior
+        "gate": "guided" if use else "path",
+        "gate_reason": "gain beats cost" if use else "cost beats gain", "cost_ratio": cost,
+        "gate_probe_spp": sum(n for n, _ in prior), **decision}, prior
 
 
 def _render_guided(ec: EvalContext, guide: PilotGuide, cfg: GuideConfig, budget_s: float,
                    seed: int, t_start: float, on_round=None, given: bool = False) -> BudgetRun:
-    integrator = _guided_integrator(ec, guide)
     decision: dict[str, Any] = {}
     prior: list[tuple[int, np.ndarray]] = []
     if cfg.gate:
-        integrator, decision, prior = gate(ec, guide, integrator, given)
+        integrator, decision, prior = gate(ec, guide, lambda: _guided_integrator(ec, guide),
+                                           given)
+    else:
+        integrator = _guided_integrator(ec, guide)
     run = render_budget(ec.mi, ec.scene, integrator, budget_s, seed, t_start, on_round=on_round)
     run.prior = prior
     run.extra = {**guide.stats, **decision}

@@ -252,7 +252,8 @@ def sidak_level(alpha: float, tests: int) -> float:
 
 
 def unbiasedness_test(method: Rounds, reference: Rounds, block: int = 8,
-                      alpha: float = 0.01, luminance: bool = False) -> dict[str, Any]:
+                      alpha: float = 0.01, luminance: bool = False,
+                      spp: tuple[int, int] | None = None) -> dict[str, Any]:
     """Test that ``method``'s mean image equals ``reference``'s within their statistical errors.
 
     Per pixel block and channel: Welch's t = (mean_m - mean_r) / sqrt(se_m^2 + se_r^2) with
@@ -263,6 +264,13 @@ def unbiasedness_test(method: Rounds, reference: Rounds, block: int = 8,
     over the m tested pairs, so an unbiased method is rejected with probability ``alpha``
     ("false_alarm_rate"). With m = 0 (everything skipped) it passes. With ``luminance`` one test
     per block is made on the Rec. 709 luminance instead of one per channel.
+
+    ``spp = (method's spp, reference's spp)`` (per pixel, all rounds) puts a floor under the
+    method's standard error: the reference's variance per sample at the method's spp. A heavy
+    tail that the method's few rounds did not sample leaves its own standard error far too small
+    (its mean then sits below the truth by many of them); the reference, with more samples, has
+    seen more of that tail. For a method as noisy as pt or noisier the floor changes nothing
+    that holds; a method much less noisy than pt is tested only to pt's precision at its spp.
 
     Returns a JSON-ready dict: test, block, blocks (m), skipped, nonfinite, rounds [K_m, K_r],
     min_p, max_abs_t, level, false_alarm_rate, passed.
@@ -277,6 +285,8 @@ def unbiasedness_test(method: Rounds, reference: Rounds, block: int = 8,
     mean_r, se_r = reference.block_stats(block, luminance)
     k_m, k_r = method.count, reference.count
     var_m, var_r = np.square(se_m), np.square(se_r)
+    if spp is not None:
+        var_m = np.maximum(var_m, var_r * (float(spp[1]) / float(spp[0])))
     with np.errstate(invalid="ignore", over="ignore"):
         var = var_m + var_r
         diff = mean_m - mean_r
@@ -298,6 +308,7 @@ def unbiasedness_test(method: Rounds, reference: Rounds, block: int = 8,
         "test": "welch-t over pixel blocks",
         "block": int(block),
         "channels": "luminance" if luminance else "rgb",
+        "reference_floor": spp is not None,
         "blocks": m,
         "skipped": int(np.count_nonzero(skipped)),
         "nonfinite": int(np.count_nonzero(~finite)),

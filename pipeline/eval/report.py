@@ -350,6 +350,10 @@ def _comparison_table(cells: Mapping[str, Mapping[float, Mapping[str, Any]]],
                 level = round(100 * _num(c["level"]))
                 text += (f"; {_num(c['ratio_of_means']):.2f} [{lo:.2f}, {hi:.2f}] {level} %: "
                          f"{c['verdict']}")
+                if "trimmed_interval" in c:
+                    tl, th = (_num(x) for x in c["trimmed_interval"])
+                    text += (f"; trimmed {_num(c['trimmed_ratio_of_means']):.2f} "
+                             f"[{tl:.2f}, {th:.2f}]")
                 if c.get("repeats_for_15pct"):
                     needs.append(c["repeats_for_15pct"])
             out.append(text)

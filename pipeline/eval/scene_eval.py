@@ -63,6 +63,9 @@ class SceneOptions:
     """The unbiasedness test's family-wise false-alarm rate."""
     test_luminance: bool = False
     """Test the luminance of each block (one test a block) rather than each channel."""
+    test_floor: bool = False
+    """Floor the method's standard error at the reference's variance per sample at the method's
+    spp (``metrics.unbiasedness_test``'s ``spp``): heavy tails its own rounds missed."""
     progress: bool = True
 
 
@@ -210,6 +213,7 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
             m.guide(ec)
             bar.update(1)
     test_rounds: dict[str, list[np.ndarray]] = {m.name: [] for m in methods}
+    test_spp = {m.name: 0 for m in methods}
     for bi, budget in enumerate(budgets):
         runs: dict[str, list[report.MethodResult]] = {m.name: [] for m in methods}
         last = bi == len(budgets) - 1
@@ -235,24 +239,29 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
                     # Every repeat's rounds are independent draws of the same unbiased
                     # estimator: the test pools them (more samples see more of a heavy tail).
                     test_rounds[m.name] += run.rounds
+                    test_spp[m.name] += run.spp_round * len(run.rounds)
                     if r == 0:
                         finals[m.name] = img
                         sq = m.guide_square(ec)
                         if sq is not None:
                             squares[m.name] = sq
-        base = [x.rmse for x in runs.get(report.BASELINE, [])]
+        base = runs.get(report.BASELINE, [])
         for m in methods:
             errs = [x.rmse for x in runs[m.name]]
             res = _median_run(runs[m.name])
             res.extra["comparison"] = (
-                comparison.compare_to_baseline(errs, base, seed=uint32_seed(o.seed, "boot"))
+                comparison.compare_to_baseline(
+                    errs, [x.rmse for x in base], seed=uint32_seed(o.seed, "boot"),
+                    trimmed=([x.rmse_trimmed for x in runs[m.name]],
+                             [x.rmse_trimmed for x in base]))
                 if base and m.name != report.BASELINE else comparison.summarize(errs))
             results.append(res)
     for name, rounds in test_rounds.items():
         if len(rounds) >= 2:
             tests[name] = metrics.unbiasedness_test(
                 metrics.Rounds(np.stack(rounds)), ref, o.test_block, o.test_alpha,
-                luminance=o.test_luminance)
+                luminance=o.test_luminance,
+                spp=(test_spp[name], ref_result.spp) if o.test_floor else None)
     rep = report.build_report(
         spec, ref_result, results, tests, resolution=(w, h), max_depth=o.max_depth, pixel=pixel,
         extra={"options": {"reference_spp": o.reference_spp, "seed": o.seed,
@@ -263,7 +272,7 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
                                      "alpha_max": o.alpha_max, "alpha_z": o.alpha_z,
                                      "gate": o.gate},
                            "test": {"block": o.test_block, "luminance": o.test_luminance,
-                                    "alpha": o.test_alpha}},
+                                    "floor": o.test_floor, "alpha": o.test_alpha}},
                "oracle_gt_s": ec.oracle_s})
     return report.write_report(out, rep, finals, ref_mean, squares, pixel)
 

@@ -58,13 +58,13 @@ def rounds(mi, scene, integrator, seed0: int, k: int = ROUNDS, spp: int = SPP):
                                                  seed=seed0 + i))[..., :3] for i in range(k)]))
 
 
-def pixel_integrator(mi, guide, alpha=None):
+def pixel_integrator(mi, guide, alpha=None, vertex=False):
     from pipeline.eval.guided import PixelGuide
 
     integrator = mi.load_dict({"type": "guided", "max_depth": DEPTH})
     a = guide.alpha if alpha is None else np.where(guide.valid, alpha, 0.0)
     integrator.set_guide(PixelGuide.from_numpy(guide.distribution(), guide.normals, a,
-                                               guide.width, guide.height))
+                                               guide.width, guide.height, vertex_frame=vertex))
     return integrator
 
 
@@ -105,8 +105,12 @@ def test_guided_methods_are_unbiased(mi, guided, kind):
     assert np.any(learned != 0.5)  # and selection probabilities of its own
     sd_all, _ = sdtree_integrator(mi, scene, learn_alpha=False, guide_depth=0)
     sd1, _ = sdtree_integrator(mi, scene, all_vertices=False, learn_alpha=False)
+    tiles = pilot_guides(mi, scene, [2], 2, DEPTH, seed=5, target="L", frame="tile", tile=4,
+                         alpha_z=2.0)[2]
     methods = {"oracle-d1": pixel_integrator(mi, guides[1]),
                "oracle-d2": pixel_integrator(mi, guides[2]),
+               "oracle-d2-vertex": pixel_integrator(mi, guides[2], vertex=True),
+               "oracle-d2-L-tile-z2": pixel_integrator(mi, tiles),
                "samples": pixel_integrator(mi, samples), "sdtree": sd,
                "sdtree-all-0.5": sd_all, "sdtree-first": sd1}
     # Several methods tested together: Sidak over the methods too.
@@ -160,6 +164,46 @@ def test_selection_off_where_nee_does_all_the_work(mi):
                                                                           full.stats)
 
 
+def test_the_gate_sends_a_guide_that_cannot_help_to_path(mi, guided):
+    """alpha 0 everywhere: Mitsuba's path, nothing built, nothing probed. A helpful guide
+    (diffuse Cornell box, whose variance the first bounce carries) is predicted below 1 from the
+    reference's pt variance, and a prediction from the probe's own path rounds agrees with it
+    within a factor; a guide predicted to add variance goes to path unbuilt."""
+    from dataclasses import replace
+
+    from pipeline.eval.methods import EvalContext, _guided_integrator, gate
+    from pipeline.eval.metrics import LUMINANCE
+
+    scene = cornell(mi, "diffuse", 16)
+    ec = EvalContext(mi, scene, DEPTH, 3, (8, 8))
+    guide = ec.oracle_guides(ec.guide)[2]
+    built = []
+
+    def build():
+        built.append(1)
+        return _guided_integrator(ec, guide)
+
+    off = replace(guide, alpha=np.zeros_like(guide.alpha))
+    integ, why, prior = gate(ec, off, build)
+    assert why["gate"] == "path" and prior == [] and not built
+    assert type(integ).__name__ != "GuidedIntegrator"
+    ref = rounds(mi, scene, mi.load_dict({"type": "path", "max_depth": DEPTH}), 10, k=8, spp=256)
+    lum = ref.stacked().reshape(8, -1, 3) @ LUMINANCE
+    ec.pt_variance, ec.ref_luminance = lum.var(axis=0, ddof=1) * 256, lum.mean(axis=0)
+    integ, why, prior = gate(ec, guide, build, given=True)
+    assert why["gate_variance_from"] == "reference" and why["predicted_variance_ratio"] < 0.9
+    assert built and "cost_ratio" in why
+    assert prior and all(img.shape == (16, 16, 3) for _, img in prior)
+    _, probe, _ = gate(ec, guide, build)
+    assert probe["gate_variance_from"] == "probe"
+    assert 0.5 < probe["predicted_variance_ratio"] / why["predicted_variance_ratio"] < 2.0
+    built.clear()
+    worse = replace(guide, var_guided=1.2 * guide.var_bsdf)  # a pilot that predicts a loss
+    _, why, _ = gate(ec, worse, build, given=True)
+    assert why["predicted_variance_ratio"] > 1.0
+    assert why["gate"] == "path" and why["gate_reason"] == "no gain predicted" and not built
+
+
 def test_choose_alpha_on_synthetic_integrands():
     from pipeline.eval.pilot import choose_alpha
 
@@ -179,6 +223,28 @@ def test_choose_alpha_on_synthetic_integrands():
     # A delta lobe carrying most of the second moment: guiding only makes it 1 / (1 - alpha).
     a, *_ = choose_alpha(g[:1], s * q[:1], p_bsdf[:1], p_guide[:1], 0.8, delta=np.array([10.0]))
     assert a[0] < 0.3
+
+
+def test_shrinkage_keeps_alpha_at_0_unless_the_gain_is_beyond_the_pilot_noise():
+    """Two pixels whose pilots both put a lower second moment on the guide: one from a solid
+    majority of its samples, one from a single lucky sample. The plain argmin guides both;
+    with shrinkage only the first keeps its alpha."""
+    from pipeline.eval.pilot import choose_alpha
+
+    rng = np.random.default_rng(3)
+    s = 2048
+    q = np.ones((2, s))
+    p_bsdf = np.ones((2, s))
+    peak = rng.random(s) < 0.3
+    p_guide = np.stack([np.where(peak, 3.0, 0.1), np.where(np.arange(s) == 0, 50.0, 1.0)])
+    g = np.stack([np.where(peak, 1.0, 0.01) * rng.uniform(0.5, 1.5, s),
+                  np.where(np.arange(s) == 0, 30.0, 0.0) + rng.uniform(0.9, 1.1, s)])
+    plain = choose_alpha(g, s * q, p_bsdf, p_guide, alpha_max=0.8)
+    assert plain.alpha[0] > 0.3 and plain.alpha[1] > 0.0
+    shrunk = choose_alpha(g, s * q, p_bsdf, p_guide, alpha_max=0.8, z=2.0)
+    assert shrunk.alpha[0] > 0.3 and shrunk.alpha[1] == 0.0
+    assert shrunk.gain[1] == 1.0 and shrunk.m2[1] == shrunk.m2_0[1]
+    np.testing.assert_allclose(shrunk.mean, plain.mean)
 
 
 def test_pilot_is_finite_on_stiff_scenes(mi):
