@@ -26,6 +26,10 @@ from pipeline.eval.methods import METHODS, EvalContext, GuideConfig, Oracle, mak
 from pipeline.eval.pilot import FRAMES, TARGETS
 from pipeline.seeds import uint32_seed
 
+TEST_VARIANTS = ((8, False, False), (16, True, False), (16, True, True), (8, False, True))
+"""(block, luminance, reference floor) of the unbiasedness test configurations each report
+also gives, on the same rounds."""
+
 
 @dataclass
 class SceneOptions:
@@ -256,12 +260,20 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
                              [x.rmse_trimmed for x in base]))
                 if base and m.name != report.BASELINE else comparison.summarize(errs))
             results.append(res)
+    variants: dict[str, dict[str, Any]] = {}
     for name, rounds in test_rounds.items():
         if len(rounds) >= 2:
+            r = metrics.Rounds(np.stack(rounds))
+            spp = (test_spp[name], ref_result.spp)
             tests[name] = metrics.unbiasedness_test(
-                metrics.Rounds(np.stack(rounds)), ref, o.test_block, o.test_alpha,
-                luminance=o.test_luminance,
-                spp=(test_spp[name], ref_result.spp) if o.test_floor else None)
+                r, ref, o.test_block, o.test_alpha, luminance=o.test_luminance,
+                spp=spp if o.test_floor else None)
+            # The same rounds under the other configurations of the test, for comparison.
+            variants[name] = {
+                f"{b}:{'lum' if lum else 'rgb'}{':floor' if fl else ''}":
+                metrics.unbiasedness_test(r, ref, b, o.test_alpha, luminance=lum,
+                                          spp=spp if fl else None)
+                for b, lum, fl in TEST_VARIANTS}
     rep = report.build_report(
         spec, ref_result, results, tests, resolution=(w, h), max_depth=o.max_depth, pixel=pixel,
         extra={"options": {"reference_spp": o.reference_spp, "seed": o.seed,
@@ -273,7 +285,7 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
                                      "gate": o.gate},
                            "test": {"block": o.test_block, "luminance": o.test_luminance,
                                     "floor": o.test_floor, "alpha": o.test_alpha}},
-               "oracle_gt_s": ec.oracle_s})
+               "oracle_gt_s": ec.oracle_s, "unbiasedness_variants": variants})
     return report.write_report(out, rep, finals, ref_mean, squares, pixel)
 
 
