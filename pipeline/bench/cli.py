@@ -85,6 +85,21 @@ def _bench_fireflies(args: argparse.Namespace) -> int:
                    f"{g['top_share']:.0%} of its error (alpha 0: {a['top_share']:.0%})")
 
 
+def _bench_guides(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from pipeline.bench.guides import bench_guides
+
+    r = bench_guides(args.scene, [m.strip() for m in args.methods.split(",") if m.strip()],
+                     Path(args.out), Path(args.cache), width=args.width,
+                     max_depth=args.max_depth, reference_spp=args.reference_spp, spp=args.spp,
+                     repeats=args.repeats, oracle_spl=args.oracle_spl, variant=args.variant,
+                     seed=args.seed)
+    line = "; ".join(f"{k}: rMSE {c['rmse_ratio']:.2f}x, cost {c['cost_ratio']:.2f}x"
+                     for k, c in r["configs"].items())
+    return _report(args, r, f"{r['scene']}: {line} (path at {r['spp']} spp)")
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", required=True, help="Mitsuba 3 XML file or 'cornell-box'")
     p.add_argument("--max-depth", type=int, default=8, help="path depth for both (default 8)")
@@ -171,3 +186,18 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--reference-spp", type=int, default=65536)
     f.add_argument("--spp", type=int, default=256, help="samples per pixel (default 256)")
     f.set_defaults(bench_func=_bench_fireflies, repeats=4)
+    gd = bsub.add_parser(
+        "guides", help="oracle guide configurations against path at equal spp, with their cost",
+        description="Renders each oracle configuration (e.g. oracle-d2-pixel-nogate, "
+                    "oracle-d2-L-tile-nogate) and Mitsuba's path at equal spp, in turn, "
+                    "--repeats times; prints each one's rMSE and cost per sample over path's.")
+    _common(gd)
+    gd.add_argument("--methods", required=True, help="comma-separated oracle names")
+    gd.add_argument("--out", default="runs/bench-guides", help="scene import folder")
+    gd.add_argument("--cache", default="runs/eval-cache", help="reference cache (eval-scene's)")
+    gd.add_argument("--width", type=int, default=96, help="image width (default 96)")
+    gd.add_argument("--reference-spp", type=int, default=65536)
+    gd.add_argument("--spp", type=int, default=256, help="samples per pixel (default 256)")
+    gd.add_argument("--oracle-spl", type=int, default=2,
+                    help="pilot samples per depth-3 leaf (default 2, as eval-scene)")
+    gd.set_defaults(bench_func=_bench_guides, repeats=4)
