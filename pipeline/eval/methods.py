@@ -219,15 +219,21 @@ def _guided_integrator(ec: EvalContext, guide: PilotGuide) -> Any:
 
 
 def predicted_variance_ratio(guide: PilotGuide, v_pt: np.ndarray, ref_l: np.ndarray) -> float:
-    """The guided estimator's rMSE over path's at equal spp, as the pilot predicts it: with
-    ``v_pt`` the path tracer's variance per sample of each pixel (luminance), the pilot's
-    ``var_bsdf`` and ``var_guided`` of the first bounce replace their share of it,
+    """The guided estimator's rMSE over path's at equal spp, as the pilot predicts it.
 
-        sum w (max(v_pt - var_bsdf, 0) + var_guided) / sum w v_pt,   w = 1 / (ref^2 + 0.01)
+    With ``v_pt`` the path tracer's variance per sample of each pixel (luminance) and the
+    pilot's ``v0 = var_bsdf``, ``v1 = var_guided`` of its first bounce, guiding removes the
+    share ``min(v0, v_pt) / v_pt`` of pt's variance by the pilot's factor ``1 - v1 / v0``:
 
-    (weights as the rMSE weighs pixels)."""
+        v_g = v_pt - min(v0, v_pt) * (1 - v1 / v0)
+        ratio = sum w v_g / sum w v_pt,   w = 1 / (ref^2 + 0.01)  (as the rMSE weighs pixels)
+
+    A pixel whose alpha is 0 keeps ``v_pt``; a pilot that saw more variance than pt's rounds
+    (a rare path at the pixel centre's vertex) scales pt's variance, it does not replace it."""
     wt = np.where(guide.valid, 1.0 / (np.square(ref_l) + EPSILON), 0.0)
-    v_g = np.maximum(v_pt - guide.var_bsdf, 0.0) + guide.var_guided
+    v0, v1 = guide.var_bsdf, guide.var_guided
+    keep = np.where(v0 > 0, v1 / np.where(v0 > 0, v0, 1.0), 1.0)
+    v_g = v_pt - np.minimum(v0, v_pt) * (1.0 - keep)
     return float((wt * v_g).sum() / max((wt * v_pt).sum(), 1e-300))
 
 
