@@ -74,10 +74,10 @@ def bench_unbiasedness(scene_spec: str, out: Path, cache: Path | None, *, width:
         imgs = np.stack([render_image(mi, scene, integrator, spp_round,
                                       uint32_seed(seed, "false-alarm", s, k))
                          for k in range(rounds)])
-        method = Rounds(imgs)
+        runs = Rounds(imgs)
         spp = (rounds * spp_round, ref_result.spp)
         for (b, lum, fl), key in zip(tests, results, strict=True):
-            results[key].append(unbiasedness_test(method, ref, b, alpha, luminance=lum,
+            results[key].append(unbiasedness_test(runs, ref, b, alpha, luminance=lum,
                                                   spp=spp if fl else None))
     configs = {}
     for key, rs in results.items():
