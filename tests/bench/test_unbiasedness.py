@@ -19,4 +19,4 @@ def test_false_alarm_bench_on_the_cornell_box(mi, tmp_path):
         assert 0.0 <= c["rate_ci95"][0] <= c["rate_ci95"][1] <= 1.0
         assert c["family_p_below"]["0.5"] <= 1.0
     assert r["configs"]["4:rgb"]["blocks"] == 16 * 3 and r["configs"]["8:lum:floor"]["blocks"] == 4
-    assert family_p({"blocks": 10, "min_p": 0.01}) == 1 - 0.99 ** 10
+    assert abs(family_p({"blocks": 10, "min_p": 0.01}) - (1 - 0.99 ** 10)) < 1e-12
