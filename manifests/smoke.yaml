@@ -58,3 +58,4 @@ eval:                       # one tiny test scene, two short budgets, every meth
   width: 32
   reference_spp: 2048
   budgets: [2, 4]
+  repeats: 2                # the comparison over repeats, at its smallest

@@ -34,8 +34,9 @@ def add_eval_scene_parser(sub: argparse._SubParsersAction) -> None:
                    help="reference samples per pixel, in 16 rounds (default %(default)s)")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--repeats", type=int, default=d.repeats,
-                   help="independent runs per method and budget; the report keeps the median "
-                   "and lists them all (default %(default)s)")
+                   help="independent runs per method and budget; the report gives the mean and "
+                   "median rMSE and the ratio of means to pt with a paired bootstrap interval "
+                   "(default %(default)s)")
     p.add_argument("--variant", choices=("llvm_ad_rgb", "cuda_ad_rgb"), default=d.variant)
     p.add_argument("--cache", type=Path, default=Path("runs/eval-cache"),
                    help="reference cache folder (default %(default)s)")

@@ -58,9 +58,11 @@ class SceneOptions:
     gate: bool = GuideConfig.gate
     """Render with ``path`` where the guide promises no gain at its measured cost."""
     allow_missing_textures: bool = False
-    repeats: int = 1
+    repeats: int = 5
     """Independent runs of every method at every budget (seeds differ; the reference is one):
-    the report's entry is the run with the median rMSE, the others are listed with it."""
+    the report's entry is the run with the median rMSE, the others are listed with it, and its
+    ``comparison`` gives the mean and median rMSE and the ratio of means to pt with a paired
+    bootstrap interval (``comparison``). One run cannot say whether a guide helps."""
     test_block: int = 8
     """Side in pixels of the blocks the unbiasedness test compares."""
     test_alpha: float = 0.01

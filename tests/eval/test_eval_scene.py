@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from pipeline.eval.methods import METHODS
@@ -21,7 +22,7 @@ def test_eval_scene_writes_the_report_and_reuses_the_reference(repo_root, tmp_pa
     out, cache = tmp_path / "out", tmp_path / "cache"
     args = ["eval-scene", "--scene", "cornell-box", "--out", str(out), "--budgets", "0.5,1",
             "--width", "16", "--height", "16", "--reference-spp", "256", "--max-depth", "4",
-            "--cache", str(cache), "--no-progress"]
+            "--cache", str(cache), "--repeats", "1", "--no-progress"]
     r = _cli(repo_root, *args)
     assert r.returncode == 0, r.stderr
     rep = json.loads((out / "report.json").read_text())
@@ -42,7 +43,7 @@ def test_eval_scene_writes_the_report_and_reuses_the_reference(repo_root, tmp_pa
     md = (out / "report.md").read_text()
     assert "| oracle-d2 |" in md and "Unbiasedness" in md
     # The reference comes from the cache the second time; repeated runs keep the median.
-    r = _cli(repo_root, *args[:-1], "--methods", "pt,sdtree", "--repeats", "3", "--no-progress")
+    r = _cli(repo_root, *args[:-3], "--methods", "pt,sdtree", "--repeats", "3", "--no-progress")
     assert r.returncode == 0, r.stderr
     rep = json.loads((out / "report.json").read_text())
     assert rep["reference"]["cached"] is True and list(rep["methods"]) == ["pt", "sdtree"]
@@ -52,7 +53,19 @@ def test_eval_scene_writes_the_report_and_reuses_the_reference(repo_root, tmp_pa
             assert [x["repeat"] for x in runs] == [0, 1, 2]
             assert len({x["rmse"] for x in runs}) == 3  # independent seeds
             assert e["rmse"] == sorted(x["rmse"] for x in runs)[1]
-    assert "Every run's rMSE ratio" in (out / "report.md").read_text()
+            c = e["comparison"]
+            assert c["repeats"] == 3
+            assert c["rmse_mean"] == pytest.approx(np.mean([x["rmse"] for x in runs]))
+            assert c["rmse_median"] == e["rmse"]
+    c = rep["methods"]["sdtree"][-1]["comparison"]
+    pt = rep["methods"]["pt"][-1]["comparison"]["rmse_mean"]
+    assert c["ratio_of_means"] == pytest.approx(c["rmse_mean"] / pt)
+    assert c["interval"][0] <= c["ratio_of_means"] <= c["interval"][1]
+    assert c["verdict"] in ("better", "worse", "not resolved")
+    # The test pools every repeat's rounds of the last budget.
+    assert rep["unbiasedness"]["pt"]["rounds"][0] >= 3 * 2  # at least 2 rounds a run
+    md = (out / "report.md").read_text()
+    assert "Every run's rMSE ratio" in md and "paired bootstrap interval" in md
 
 
 @pytest.mark.parametrize("extra, words", [
