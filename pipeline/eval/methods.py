@@ -247,7 +247,8 @@ def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
     guided integrator. Otherwise both render ``rounds`` short probe rounds, timed (the guided
     one after a compile), and guiding goes on where ``predicted * cost < 1`` (``cost``: its
     time per sample over path's). The probe images are unbiased samples of the pixels, kept by
-    the caller. ``v_pt`` comes from the reference when ``given`` (an oracle: the GT is given)
+    the caller (the guided probe's only if it guides: a guide that loses may have the heavier
+    tail). ``v_pt`` comes from the reference when ``given`` (an oracle: the GT is given)
     and ``ec`` has it, else from the path probe's rounds. All of it counts in the method's time.
     """
     path = ec.mi.load_dict({"type": "path", "max_depth": ec.max_depth})
@@ -279,13 +280,14 @@ def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
         return path, {"gate": "path", "gate_reason": "no gain predicted", **decision}, prior
     integrator = build()
     render_image(ec.mi, ec.scene, integrator, 1, uint32_seed(ec.seed, "gate-warm"))  # compile
-    t_guided, imgs = probe(integrator, "guided")
-    prior += [(spp, img) for img in imgs]
+    t_guided, guided_imgs = probe(integrator, "guided")
     if t_path is None:
         t_path, imgs = probe(path, "path")
         prior += [(spp, img) for img in imgs]
     cost = t_guided / max(t_path, 1e-9)
     use = predicted * cost < 1.0
+    if use:  # the decision depends on the clock, not on these images: dropping them is unbiased
+        prior += [(spp, img) for img in guided_imgs]
     return (integrator if use else path), {
         "gate": "guided" if use else "path",
         "gate_reason": "gain beats cost" if use else "cost beats gain", "cost_ratio": cost,
