@@ -58,6 +58,9 @@ def add_eval_scene_parser(sub: argparse._SubParsersAction) -> None:
                    help="guide even where the guide promises no gain at its cost")
     p.add_argument("--test-block", type=int, default=d.test_block,
                    help="pixel block side of the unbiasedness test (default %(default)s)")
+    p.add_argument("--no-test-floor", action="store_true",
+                   help="the unbiasedness test without the reference's variance as a floor "
+                   "under each method's standard error")
     p.add_argument("--allow-missing-textures", action="store_true")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(eval_func=run_eval_scene)
@@ -79,7 +82,7 @@ def run_eval_scene(args: argparse.Namespace) -> int:
                      samples_spl=args.samples_spl, alpha_max=args.alpha_max,
                      alpha_z=args.alpha_z, guide_target=args.guide_target,
                      guide_frame=args.guide_frame, gate=not args.no_gate,
-                     test_block=args.test_block,
+                     test_block=args.test_block, test_floor=not args.no_test_floor,
                      allow_missing_textures=args.allow_missing_textures,
                      repeats=args.repeats, progress=not args.no_progress)
     rep = evaluate_scene(args.scene, args.out, o, args.cache)

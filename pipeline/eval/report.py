@@ -413,14 +413,18 @@ def _markdown(report: Mapping[str, Any], names: list[str], images: set[str],
         lines.append(f"| {name} | " + " | ".join(out) + " |")
     unb = report.get("unbiasedness") or {}
     if unb:
-        lines += ["", "## Unbiasedness (Welch t over pixel blocks, Sidak family-wise level)", "",
-                  "| method | result | min p | level | false alarm rate | block | tests (skipped) "
-                  "| rounds (method, reference) |", "|---|---|---:|---:|---:|---:|---:|---|"]
+        lines += ["", "## Unbiasedness (Welch t over pixel blocks, Sidak family-wise level, the "
+                  "rounds of every repeat of the largest budget)", "",
+                  "| method | result | min p | level | false alarm rate | block | channels "
+                  "| reference floor | tests (skipped) | rounds (method, reference) |",
+                  "|---|---|---:|---:|---:|---:|---|---|---:|---|"]
         for name, u in unb.items():
             result = "passed" if u.get("passed") else "**failed**"
             rounds = ", ".join(str(k) for k in u.get("rounds", []))
+            floor = "yes" if u.get("reference_floor") else "no"
             lines.append(f"| {name} | {result} | {_g(u.get('min_p'))} | {_g(u.get('level'))} "
                          f"| {_g(u.get('false_alarm_rate'))} | {u.get('block', '-')} "
+                         f"| {u.get('channels', 'rgb')} | {floor} "
                          f"| {u.get('blocks', '-')} ({u.get('skipped', '-')}) | {rounds} |")
     lines += ["", "## Images", "", "![rMSE against time](error_vs_time.png)", "",
               f"Tone mapping: {TONEMAP} (same for all). Relative error: per-pixel rMSE, log scale "

@@ -69,7 +69,7 @@ class SceneOptions:
     """The unbiasedness test's family-wise false-alarm rate."""
     test_luminance: bool = False
     """Test the luminance of each block (one test a block) rather than each channel."""
-    test_floor: bool = False
+    test_floor: bool = True
     """Floor the method's standard error at the reference's variance per sample at the method's
     spp (``metrics.unbiasedness_test``'s ``spp``): heavy tails its own rounds missed."""
     progress: bool = True

@@ -72,7 +72,8 @@ class EvalStage(Stage):
                          samples_depth=cfg.samples_depth, samples_spl=cfg.samples_spl,
                          alpha_max=cfg.alpha_max, alpha_z=cfg.alpha_z,
                          guide_target=cfg.guide_target, guide_frame=cfg.guide_frame,
-                         gate=cfg.gate, test_block=cfg.test_block, repeats=cfg.repeats,
+                         gate=cfg.gate, test_block=cfg.test_block,
+                         test_floor=cfg.test_floor, repeats=cfg.repeats,
                          progress=False)
         cache = ctx.out_dir.parent / ".reference-cache"
         evaluate_scene(spec, ctx.out_dir, o, cache)

@@ -326,6 +326,9 @@ class EvalConfig(Section):
     gate: bool = Field(True, description="Render with path where the guide promises no gain "
                        "at its measured cost.")
     test_block: int = Field(8, ge=1, description="Pixel block side of the unbiasedness test.")
+    test_floor: bool = Field(True, description="Floor each method's standard error in the "
+                             "unbiasedness test at the reference's variance per sample at the "
+                             "method's spp (heavy tails its own rounds missed).")
     repeats: int = Field(5, ge=1, le=100, description="Independent runs per method and budget; "
                          "the report gives their mean and median rMSE and each method's ratio "
                          "of means to pt with a paired bootstrap 90 % interval.")

@@ -132,7 +132,11 @@ def test_unbiasedness_test_rejects_a_biased_guided_estimator(mi, guided):
     ref = rounds(mi, scene, mi.load_dict({"type": "path", "max_depth": DEPTH}), 1000)
     integrator = pixel_integrator(mi, pilot_guides(mi, scene, [2], 2, DEPTH, seed=5)[2], 0.5)
     integrator._nee_uses_mixture = False
-    t = unbiasedness_test(rounds(mi, scene, integrator, 3000), ref, block=4, alpha=0.01)
+    r = rounds(mi, scene, integrator, 3000)
+    t = unbiasedness_test(r, ref, block=4, alpha=0.01)
+    assert not t["passed"], t
+    # And with the eval's floor (the reference's variance per sample at the method's spp).
+    t = unbiasedness_test(r, ref, block=4, alpha=0.01, spp=(ROUNDS * SPP, ROUNDS * SPP))
     assert not t["passed"], t
 
 

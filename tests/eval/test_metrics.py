@@ -179,14 +179,42 @@ def test_unbiasedness_detects_a_small_bias():
     assert _rejections(np.random.default_rng(6), 200, 16, 32, 16.0, 0.03) >= 190
 
 
+def test_the_reference_floor_catches_a_missed_heavy_tail():
+    """A method whose rounds all missed a rare, huge sample (expected 0.3 of them per block)
+    sits below the truth with a tiny standard error of its own: the plain test rejects it, the
+    floor (the reference's variance per sample; the reference, with 32x the samples, has seen
+    the tail) does not. A bias of many of the floor's standard errors is still rejected."""
+    rng = np.random.default_rng(11)
+    h = w = 16
+    k_r, k_m, spp_r, spp_m = 16, 8, 4096, 256
+    q, big = 1e-5, 5e4  # per sample: 1, or 1 + big with probability q (q big = 0.5 of the mean)
+    truth = 1.0 + q * big
+
+    def rounds(k, spp, hit, scale=1.0):
+        n = rng.binomial(spp, q if hit else 0.0, size=(k, h, w, 1))
+        noise = rng.normal(0, 0.05 / np.sqrt(spp), size=(k, h, w, 1))
+        return np.repeat(scale * (1.0 + noise) + n * big / spp, 3, axis=3)
+
+    ref = Rounds(rounds(k_r, spp_r, True))
+    spp = (k_m * spp_m, k_r * spp_r)
+    missed = Rounds(rounds(k_m, spp_m, False))
+    assert missed.mean.mean() < truth - 0.4
+    plain = unbiasedness_test(missed, ref, block=4)
+    floored = unbiasedness_test(missed, ref, block=4, spp=spp)
+    assert not plain["passed"] and floored["passed"] and floored["reference_floor"]
+    biased = Rounds(rounds(k_m, spp_m, False, scale=6.0))  # 4x the truth
+    assert not unbiasedness_test(biased, ref, block=4, spp=spp)["passed"]
+
+
 def test_unbiasedness_result_format_and_edge_cases():
     rng = np.random.default_rng(7)
     image = rng.uniform(0, 1, size=(4, 20, 20, 3))
     image[:, :8, :8] = 0.0  # one black block in every round of both: skipped
     result = unbiasedness_test(Rounds(image), Rounds(image + 0.0), block=8, alpha=0.01)
-    assert set(result) == {"test", "block", "channels", "blocks", "skipped", "nonfinite",
-                           "rounds", "min_p", "max_abs_t", "level", "false_alarm_rate", "passed"}
-    assert result["channels"] == "rgb"
+    assert set(result) == {"test", "block", "channels", "reference_floor", "blocks", "skipped",
+                           "nonfinite", "rounds", "min_p", "max_abs_t", "level",
+                           "false_alarm_rate", "passed"}
+    assert result["channels"] == "rgb" and result["reference_floor"] is False
     lum = unbiasedness_test(Rounds(image), Rounds(image + 0.0), block=8, luminance=True)
     assert lum["channels"] == "luminance" and lum["blocks"] == 9 - 1  # one test a block
     assert result["test"] == "welch-t over pixel blocks"
