@@ -30,6 +30,8 @@ def _records(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
     """One pass of ``spp`` paths per pixel; the first vertex's record of every path (numpy)."""
     import drjit as dr
 
+    from pipeline.render.camera import pixel_paths
+
     sensor = scene.sensors()[0]
     w, h = (int(x) for x in sensor.film().size())
     total = w * h * spp
@@ -40,13 +42,8 @@ def _records(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
     out: dict[str, list[np.ndarray]] = {k: [] for k in (*keys, "pixel")}
     for k, start in enumerate(range(0, total, lanes_max)):
         n = min(lanes_max, total - start)
-        idx = dr.arange(mi.UInt32, n) + dr.opaque(mi.UInt32, start)
-        pix = idx // dr.opaque(mi.UInt32, spp)
-        sampler = mi.load_dict({"type": "independent"})
-        sampler.seed(uint32_seed(seed, "diagnose", k), n)
-        fx = (mi.Float(pix % w) + sampler.next_1d()) / w
-        fy = (mi.Float(pix // w) + sampler.next_1d()) / h
-        ray, _ = sensor.sample_ray(0.0, sampler.next_1d(), mi.Point2f(fx, fy), sampler.next_2d())
+        ray, pix, sampler = pixel_paths(mi, sensor, start, n, spp,
+                                        uint32_seed(seed, "diagnose", k))
         integrator.set_pixels(pix)
         integrator.sample(dr.ADMode.Primal, scene, sampler, ray, None, None, mi.Bool(True))
         r = integrator.records

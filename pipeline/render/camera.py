@@ -50,3 +50,22 @@ def primary_hits(scene: Any, spp: int = 1, seed: int = 0, sensor_index: int = 0)
 
     return PrimaryHits(np3(si.p), np3(nrm), np.asarray(si.is_valid()).astype(bool),
                        np.asarray(pix).astype(np.int64))
+
+
+def pixel_paths(mi: Any, sensor: Any, start: int, n: int, spp: int, seed: int
+                ) -> tuple[Any, Any, Any]:
+    """Camera rays of lanes ``start .. start + n`` of a film rendered at ``spp`` paths a pixel
+    (lane // spp is the row-major pixel; a uniform point in it, as a box filter): (ray, pixel,
+    sampler seeded with ``seed``). The lane offset and spp are opaque, so every chunk of a
+    pass shares one kernel (literals would compile one megakernel per spp and chunk)."""
+    import drjit as dr
+
+    w, h = (int(x) for x in sensor.film().size())
+    idx = dr.arange(mi.UInt32, n) + dr.opaque(mi.UInt32, start)
+    pix = idx // dr.opaque(mi.UInt32, spp)
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(seed, n)
+    fx = (mi.Float(pix % w) + sampler.next_1d()) / w
+    fy = (mi.Float(pix // w) + sampler.next_1d()) / h
+    ray, _ = sensor.sample_ray(0.0, sampler.next_1d(), mi.Point2f(fx, fy), sampler.next_2d())
+    return ray, pix, sampler

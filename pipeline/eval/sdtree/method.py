@@ -52,6 +52,7 @@ from pipeline.eval.metrics import EPSILON, luminance
 from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr, SpatialTreeDr
 from pipeline.eval.sdtree.record_dr import PassBins
 from pipeline.eval.sdtree.tree import N_LOBE_CLASSES, SDTree
+from pipeline.render.camera import pixel_paths
 from pipeline.seeds import uint32_seed
 
 
@@ -131,16 +132,9 @@ def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
     try:
         for k, start in enumerate(range(0, total, lanes_max)):
             n = min(lanes_max, total - start)
-            # Opaque: literals would be compiled into the kernel, one megakernel per pass's spp
-            # and chunk (2-7 s each on 2 cores, measured).
-            idx = dr.arange(mi.UInt32, n) + dr.opaque(mi.UInt32, start)
-            pix = idx // dr.opaque(mi.UInt32, spp)
-            sampler = mi.load_dict({"type": "independent"})
-            sampler.seed(uint32_seed(seed, "sdtree-pass", k), n)
-            fx = (mi.Float(pix % w) + sampler.next_1d()) / w
-            fy = (mi.Float(pix // w) + sampler.next_1d()) / h
-            ray, _ = sensor.sample_ray(0.0, sampler.next_1d(), mi.Point2f(fx, fy),
-                                       sampler.next_2d())
+            # (Opaque offsets in pixel_paths: 2-7 s of compile per spp and chunk otherwise.)
+            ray, pix, sampler = pixel_paths(mi, sensor, start, n, spp,
+                                            uint32_seed(seed, "sdtree-pass", k))
             integrator.set_pixels(pix)
             L, _, _, _ = integrator.sample(dr.ADMode.Primal, scene, sampler, ray, None, None,
                                            mi.Bool(True))
