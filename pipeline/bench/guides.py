@@ -26,7 +26,7 @@ def bench_guides(scene_spec: str, methods: list[str], out: Path, cache: Path | N
                  width: int = 96, max_depth: int = 8, reference_spp: int = 65536,
                  spp: int = 256, repeats: int = 4, oracle_spl: int = 2,
                  variant: str = "llvm_ad_rgb", seed: int = 0) -> dict[str, Any]:
-    from pipeline.eval.methods import EvalContext, Oracle, _guided_integrator, make_method
+    from pipeline.eval.methods import EvalContext, Oracle, guided_integrator, make_method
     from pipeline.eval.scene_eval import SceneOptions, scene_and_reference
 
     o = SceneOptions(width=width, max_depth=max_depth, reference_spp=reference_spp,
@@ -42,7 +42,7 @@ def bench_guides(scene_spec: str, methods: list[str], out: Path, cache: Path | N
         if not isinstance(m, Oracle):
             raise ValueError(f"--methods: {name} is not an oracle")
         guide = m.guide(ec)
-        integrators[name] = _guided_integrator(ec, guide)
+        integrators[name] = guided_integrator(ec, guide)
         stats[name] = {k: guide.stats[k] for k in ("alpha_mean", "alpha_zero_fraction",
                                                      "first_bounce_variance_ratio")}
     times: dict[str, list[float]] = {k: [] for k in integrators}

@@ -52,7 +52,7 @@ def bench_unbiasedness(scene_spec: str, out: Path, cache: Path | None, *, width:
     """``method``: "pt", or an oracle of the harness (its guide as ``eval-scene`` makes it,
     rendered without the gate), to tell a bias (rejections that grow with the spp) from a
     heavy tail (rejections that do not)."""
-    from pipeline.eval.methods import EvalContext, Oracle, _guided_integrator, make_method
+    from pipeline.eval.methods import EvalContext, Oracle, guided_integrator, make_method
     from pipeline.eval.scene_eval import SceneOptions, scene_and_reference
 
     tests = tests or [(8, False, False), (16, True, True)]
@@ -67,7 +67,7 @@ def bench_unbiasedness(scene_spec: str, out: Path, cache: Path | None, *, width:
             raise ValueError(f"--method {method}: pt or an oracle")
         w, h = (int(x) for x in scene.sensors()[0].film().size())
         ec = EvalContext(mi, scene, max_depth, seed, (w // 2, h // 2))
-        integrator = _guided_integrator(ec, m.guide(ec))
+        integrator = guided_integrator(ec, m.guide(ec))
     results: dict[str, list[dict[str, Any]]] = {
         f"{b}:{'lum' if lum else 'rgb'}" + (":floor" if fl else ""): [] for b, lum, fl in tests}
     for s in range(seeds):

@@ -93,7 +93,7 @@ def diagnose(spec: str, method: str, out: Path, cache: Path | None, *, width: in
              top: int = 200, seed: int = 0, variant: str = "llvm_ad_rgb") -> dict[str, Any]:
     """The diagnosis of ``method`` (an oracle or ``samples``) on ``spec``; PNGs under ``out``."""
     from pipeline.eval.budget import render_image
-    from pipeline.eval.methods import EvalContext, Oracle, Samples, _guided_integrator, make_method
+    from pipeline.eval.methods import EvalContext, Oracle, Samples, guided_integrator, make_method
     from pipeline.eval.scene_eval import SceneOptions, scene_and_reference
     from pipeline.render.firsthit import first_hits
     from pipeline.storage.images import write_image
@@ -112,7 +112,7 @@ def diagnose(spec: str, method: str, out: Path, cache: Path | None, *, width: in
                          uint32_seed(seed, "samples"))[ec.samples_depth]
     else:
         raise ValueError(f"{method}: only oracles and 'samples' have a per-pixel guide")
-    guided = _guided_integrator(ec, guide)
+    guided = guided_integrator(ec, guide)
     path = mi.load_dict({"type": "path", "max_depth": max_depth})
     err = {}
     for name, integ in (("guided", guided), ("path", path)):
@@ -129,7 +129,7 @@ def diagnose(spec: str, method: str, out: Path, cache: Path | None, *, width: in
     centre, scale = hits.position.astype(np.float64), np.maximum(hits.depth, 1e-6)
     tails = {}
     for name, alpha in (("guided", guide.alpha), ("alpha0", np.zeros_like(guide.alpha))):
-        integ = _guided_integrator(ec, guide) if name == "guided" else _guided_integrator(
+        integ = guided_integrator(ec, guide) if name == "guided" else guided_integrator(
             ec, _with_alpha(guide, alpha))
         tails[name] = _tail(_records(mi, scene, integ, spp, uint32_seed(seed, "diag", name)),
                             ref, alpha, centre, scale, top)

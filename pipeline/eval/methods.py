@@ -205,7 +205,8 @@ class PathTracer(Method):
         return bsdf_square_density(ec)
 
 
-def _guided_integrator(ec: EvalContext, guide: PilotGuide) -> Any:
+def guided_integrator(ec: EvalContext, guide: PilotGuide) -> Any:
+    """The ``guided`` integrator of a pilot guide, at the evaluation's depth."""
     from pipeline.directions.guiding_dr import LeafDistributionDr
     from pipeline.eval.guided import PixelGuide, register
 
@@ -299,10 +300,10 @@ def _render_guided(ec: EvalContext, guide: PilotGuide, cfg: GuideConfig, budget_
     decision: dict[str, Any] = {}
     prior: list[tuple[int, np.ndarray]] = []
     if cfg.gate:
-        integrator, decision, prior = gate(ec, guide, lambda: _guided_integrator(ec, guide),
+        integrator, decision, prior = gate(ec, guide, lambda: guided_integrator(ec, guide),
                                            given)
     else:
-        integrator = _guided_integrator(ec, guide)
+        integrator = guided_integrator(ec, guide)
     run = render_budget(ec.mi, ec.scene, integrator, budget_s, seed, t_start, on_round=on_round)
     run.prior = prior
     run.extra = {**guide.stats, **decision}

@@ -175,7 +175,7 @@ def test_the_gate_sends_a_guide_that_cannot_help_to_path(mi, guided):
     within a factor; a guide predicted to add variance goes to path unbuilt."""
     from dataclasses import replace
 
-    from pipeline.eval.methods import EvalContext, _guided_integrator, gate
+    from pipeline.eval.methods import EvalContext, gate, guided_integrator
     from pipeline.eval.metrics import LUMINANCE
 
     scene = cornell(mi, "diffuse", 16)
@@ -185,7 +185,7 @@ def test_the_gate_sends_a_guide_that_cannot_help_to_path(mi, guided):
 
     def build():
         built.append(1)
-        return _guided_integrator(ec, guide)
+        return guided_integrator(ec, guide)
 
     off = replace(guide, alpha=np.zeros_like(guide.alpha))
     integ, why, prior = gate(ec, off, build)
