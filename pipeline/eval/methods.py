@@ -1,4 +1,4 @@
-"""The methods of an evaluation (issue 5), each rendered to a time budget in the same scene.
+"""The methods of an evaluation (DESIGN.md sections 7-9), each rendered to a time budget.
 
 - ``pt``: Mitsuba's C++ ``path`` integrator, NEE on.
 - ``oracle-d1`` .. ``oracle-d3``: the ``guided`` integrator with a uniform depth-d partition whose
@@ -8,9 +8,11 @@
   at ``samples_spl`` samples per block), their tracing time counted: the no-learning baseline.
 - ``sdtree``: practical path guiding (``pipeline.eval.sdtree``), training counted.
 
-All guided methods use the guide target and per-pixel selection probability of ``pilot`` (the
-SD-tree has its own, learned online). Each method also gives, for one chosen pixel, its guiding
-density over the pixel's square (u rows, v columns) for the report.
+The oracles and ``samples`` use the guide target and per-pixel selection probability of
+``pilot``, made and used as a ``GuideConfig`` says (target, frame, alpha bounds, the gate; name
+tokens override it per method), and the ``gate`` that renders with ``path`` where the guide
+promises no gain at its cost. The SD-tree has its own, learned online. Each method also gives,
+for one chosen pixel, its guiding density over the pixel's square (u rows, v columns).
 """
 
 from __future__ import annotations

@@ -1,12 +1,13 @@
-"""One scene's evaluation: reference, every method at every budget, the report (issue 5).
+"""One scene's evaluation: reference, every method at every budget, the report (DESIGN.md 8).
 
 ``evaluate_scene`` is what ``python -m pipeline eval-scene`` and each task of the ``eval`` stage
 run. The scene (Mitsuba 3 XML, legacy 0.6 XML, USD, or ``cornell-box``) is imported into
 ``OUT/scene/`` with its film set to the evaluation resolution and a box reconstruction filter
 (each sample lands in its own pixel: the per-pixel guides and the per-pixel statistics of the
 tests mean what they say). The budgets run in turn and, inside each budget, the methods in turn,
-so the machine's load drifts over all methods alike. Every method's final image at the largest
-budget goes into the report, with its unbiasedness test against the reference rounds.
+so the machine's load drifts over all methods alike. Every method's first image at the largest
+budget goes into the report; its unbiasedness test pools the rounds of all its repeats there;
+each budget's repeats give the comparison with pt (``comparison``).
 """
 
 from __future__ import annotations
