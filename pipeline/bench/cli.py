@@ -109,6 +109,19 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
+def _eval_scene_options(p: argparse.ArgumentParser, out: str | None, spp: bool = True) -> None:
+    """The options of a benchmark on an ``eval-scene`` scene and its cached reference; ``out``:
+    the default output folder (None: required); ``spp``: it renders at one spp (--spp)."""
+    _common(p)
+    p.add_argument("--out", default=out, required=out is None,
+                   help="output folder" + (f" (default {out})" if out else ""))
+    p.add_argument("--cache", default="runs/eval-cache", help="reference cache (eval-scene's)")
+    p.add_argument("--width", type=int, default=96, help="image width (default 96)")
+    p.add_argument("--reference-spp", type=int, default=65536)
+    if spp:
+        p.add_argument("--spp", type=int, default=256, help="samples per pixel (default 256)")
+
+
 def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="benchmarks against a reference, JSON output")
     bsub = p.add_subparsers(dest="bench", required=True, metavar="BENCH")
@@ -160,12 +173,8 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
                     "--spp-round spp each) and runs each configuration of the unbiasedness "
                     "test against the scene's cached reference (as eval-scene makes it); "
                     "an unbiased method is rejected at the test's level.")
-    _common(u)
-    u.add_argument("--out", default="runs/bench-unbiasedness", help="scene import folder")
+    _eval_scene_options(u, "runs/bench-unbiasedness", spp=False)
     u.add_argument("--method", default="pt", help="pt (default) or an oracle, e.g. oracle-d3")
-    u.add_argument("--cache", default="runs/eval-cache", help="reference cache (eval-scene's)")
-    u.add_argument("--width", type=int, default=96, help="image width (default 96)")
-    u.add_argument("--reference-spp", type=int, default=65536)
     u.add_argument("--seeds", type=int, default=40, help="independent pt runs (default 40)")
     u.add_argument("--rounds", type=int, default=8, help="rounds per run (default 8)")
     u.add_argument("--spp-round", type=int, default=64, help="spp per round (default 64)")
@@ -178,26 +187,16 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
                     "equal spp; writes the per-pixel excess rMSE and alpha images and the "
                     "first-vertex densities of the samples that carry the error, with those of "
                     "the same estimator at alpha 0 (diagnosis.json under --out).")
-    _common(f)
+    _eval_scene_options(f, None)
     f.add_argument("--method", default="oracle-d3", help="guided method (default %(default)s)")
-    f.add_argument("--out", required=True, help="output folder")
-    f.add_argument("--cache", default="runs/eval-cache", help="reference cache (eval-scene's)")
-    f.add_argument("--width", type=int, default=96, help="image width (default 96)")
-    f.add_argument("--reference-spp", type=int, default=65536)
-    f.add_argument("--spp", type=int, default=256, help="samples per pixel (default 256)")
     f.set_defaults(bench_func=_bench_fireflies, repeats=4)
     gd = bsub.add_parser(
         "guides", help="oracle guide configurations against path at equal spp, with their cost",
         description="Renders each oracle configuration (e.g. oracle-d2-pixel-nogate, "
                     "oracle-d2-L-tile-nogate) and Mitsuba's path at equal spp, in turn, "
                     "--repeats times; prints each one's rMSE and cost per sample over path's.")
-    _common(gd)
+    _eval_scene_options(gd, "runs/bench-guides")
     gd.add_argument("--methods", required=True, help="comma-separated oracle names")
-    gd.add_argument("--out", default="runs/bench-guides", help="scene import folder")
-    gd.add_argument("--cache", default="runs/eval-cache", help="reference cache (eval-scene's)")
-    gd.add_argument("--width", type=int, default=96, help="image width (default 96)")
-    gd.add_argument("--reference-spp", type=int, default=65536)
-    gd.add_argument("--spp", type=int, default=256, help="samples per pixel (default 256)")
     gd.add_argument("--oracle-spl", type=int, default=2,
                     help="pilot samples per depth-3 leaf (default 2, as eval-scene)")
     gd.set_defaults(bench_func=_bench_guides, repeats=4)
