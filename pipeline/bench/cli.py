@@ -57,12 +57,19 @@ def _bench_sdtree(args: argparse.Namespace) -> int:
 def _bench_unbiasedness(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from pipeline.bench.unbiasedness import bench_unbiasedness, parse_tests
+    from pipeline.bench.unbiasedness import bench_unbiasedness
+    from pipeline.errors import InputError
+    from pipeline.eval.metrics import parse_unbiasedness_configs
+
+    try:
+        tests = parse_unbiasedness_configs(args.tests)
+    except ValueError as e:
+        raise InputError(f"--tests: {e}") from None
 
     r = bench_unbiasedness(args.scene, Path(args.out), Path(args.cache), width=args.width,
                            max_depth=args.max_depth, reference_spp=args.reference_spp,
                            seeds=args.seeds, rounds=args.rounds, spp_round=args.spp_round,
-                           tests=parse_tests(args.tests), method=args.method,
+                           tests=tests, method=args.method,
                            variant=args.variant, seed=args.seed)
     line = "; ".join(f"{k}: {c['rejected']}/{c['tests']} rejected (level {r['alpha']:g})"
                      for k, c in r["configs"].items())

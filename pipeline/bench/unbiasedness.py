@@ -20,21 +20,13 @@ import numpy as np
 from scipy import stats
 
 from pipeline.eval.budget import render_image
-from pipeline.eval.metrics import Rounds, unbiasedness_test
+from pipeline.eval.metrics import (
+    Rounds,
+    UnbiasednessConfig,
+    unbiasedness_config_name,
+    unbiasedness_test,
+)
 from pipeline.seeds import uint32_seed
-
-
-def parse_tests(text: str) -> list[tuple[int, bool, bool]]:
-    """'8:rgb,16:lum:floor' -> [(8, False, False), (16, True, True)]: block, luminance, the
-    reference's variance as a floor (``metrics.unbiasedness_test``'s ``spp``)."""
-    out = []
-    for part in text.split(","):
-        block, ch, *rest = part.strip().split(":")
-        if (not block.isdigit() or int(block) < 1 or ch not in ("rgb", "lum")
-                or rest not in ([], ["floor"])):
-            raise ValueError(f"--tests: {part!r} is not BLOCK:rgb|lum[:floor]")
-        out.append((int(block), ch == "lum", rest == ["floor"]))
-    return out
 
 
 def family_p(test: dict[str, Any]) -> float:
@@ -46,7 +38,7 @@ def family_p(test: dict[str, Any]) -> float:
 def bench_unbiasedness(scene_spec: str, out: Path, cache: Path | None, *, width: int = 96,
                        max_depth: int = 8, reference_spp: int = 65536, seeds: int = 40,
                        rounds: int = 8, spp_round: int = 64,
-                       tests: list[tuple[int, bool, bool]] | None = None,
+                       tests: list[UnbiasednessConfig] | None = None,
                        alpha: float = 0.01, method: str = "pt",
                        variant: str = "llvm_ad_rgb", seed: int = 0) -> dict[str, Any]:
     """``method``: "pt", or an oracle of the harness (its guide as ``eval-scene`` makes it,
@@ -68,8 +60,7 @@ def bench_unbiasedness(scene_spec: str, out: Path, cache: Path | None, *, width:
         w, h = (int(x) for x in scene.sensors()[0].film().size())
         ec = EvalContext(mi, scene, max_depth, seed, (w // 2, h // 2))
         integrator = guided_integrator(ec, m.guide(ec))
-    results: dict[str, list[dict[str, Any]]] = {
-        f"{b}:{'lum' if lum else 'rgb'}" + (":floor" if fl else ""): [] for b, lum, fl in tests}
+    results: dict[str, list[dict[str, Any]]] = {unbiasedness_config_name(t): [] for t in tests}
     for s in range(seeds):
         imgs = np.stack([render_image(mi, scene, integrator, spp_round,
                                       uint32_seed(seed, "false-alarm", s, k))

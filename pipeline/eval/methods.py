@@ -25,7 +25,7 @@ import numpy as np
 
 from pipeline.directions.square import square_to_local
 from pipeline.eval.budget import BudgetRun, render_budget, render_image
-from pipeline.eval.metrics import EPSILON, LUMINANCE
+from pipeline.eval.metrics import EPSILON, luminance_variance
 from pipeline.eval.pilot import FRAMES, TARGETS, PilotGuide, pilot_guides
 from pipeline.seeds import uint32_seed
 
@@ -49,6 +49,11 @@ class GuideConfig:
     gate: bool = True
     """Render with Mitsuba's ``path`` when the guide's predicted variance ratio times its
     measured cost per sample does not promise a gain (``gate``)."""
+
+    @property
+    def pilot_frame(self) -> str:
+        """The frame the pilot traces in: the "vertex" frame uses the "pixel" frame's pilot."""
+        return "pixel" if self.frame == "vertex" else self.frame
 
     def with_tokens(self, tokens: list[str]) -> GuideConfig:
         """This configuration with a method name's suffix tokens applied: "T"/"L", a frame,
@@ -111,18 +116,15 @@ class EvalContext:
 
     def pilot(self, cfg: GuideConfig, depths: list[int], spl: int, seed: int) -> dict[int,
                                                                                   PilotGuide]:
-        """Pilot guides of ``depths`` made as ``cfg`` says (the "vertex" frame traces the
-        "pixel" frame's pilot and uses it per vertex)."""
-        pilot_frame = "pixel" if cfg.frame == "vertex" else cfg.frame
+        """Pilot guides of ``depths`` made as ``cfg`` says (``GuideConfig.pilot_frame``)."""
         guides = pilot_guides(self.mi, self.scene, depths, spl, self.max_depth, seed,
-                              cfg.alpha_max, target=cfg.target, frame=pilot_frame,
+                              cfg.alpha_max, target=cfg.target, frame=cfg.pilot_frame,
                               tile=self.tile, alpha_z=cfg.alpha_z)
         return {d: replace(g, frame=cfg.frame) for d, g in guides.items()}
 
     def oracle_guides(self, cfg: GuideConfig) -> dict[int, PilotGuide]:
         """The dense-pilot guides of every oracle depth for one configuration, made once."""
-        key = (cfg.target, "pixel" if cfg.frame == "vertex" else cfg.frame, cfg.alpha_max,
-               cfg.alpha_z)
+        key = (cfg.target, cfg.pilot_frame, cfg.alpha_max, cfg.alpha_z)
         if key not in self._oracle:
             t0 = time.perf_counter()
             self._oracle[key] = self.pilot(cfg, list(ORACLE_DEPTHS), self.oracle_spl,
@@ -274,8 +276,7 @@ def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
     else:
         t_path, imgs = probe(path, "path")
         prior += [(spp, img) for img in imgs]
-        lum = np.stack(imgs).reshape(rounds, -1, 3) @ LUMINANCE
-        v_pt, ref_l, source = lum.var(axis=0, ddof=1) * spp, lum.mean(axis=0), "probe"
+        (v_pt, ref_l), source = luminance_variance(np.stack(imgs), spp), "probe"
     predicted = predicted_variance_ratio(guide, v_pt, ref_l)
     decision: dict[str, Any] = {"predicted_variance_ratio": predicted,
                                 "gate_variance_from": source}

@@ -319,3 +319,34 @@ def unbiasedness_test(method: Rounds, reference: Rounds, block: int = 8,
         "false_alarm_rate": float(alpha),
         "passed": bool(not min_p < level),
     }
+
+
+UnbiasednessConfig = tuple[int, bool, bool]
+"""(block, luminance, reference floor) of one configuration of ``unbiasedness_test``."""
+
+
+def unbiasedness_config_name(config: UnbiasednessConfig) -> str:
+    """``BLOCK:rgb|lum[:floor]``, e.g. (16, True, True) -> "16:lum:floor"."""
+    block, lum, floor = config
+    return f"{block}:{'lum' if lum else 'rgb'}" + (":floor" if floor else "")
+
+
+def parse_unbiasedness_configs(text: str) -> list[UnbiasednessConfig]:
+    """'8:rgb,16:lum:floor' -> [(8, False, False), (16, True, True)] (``unbiasedness_config_name``'s
+    inverse); ValueError naming the bad part."""
+    out = []
+    for part in text.split(","):
+        fields = part.strip().split(":")
+        block, ch, rest = fields[0], fields[1] if len(fields) > 1 else "", fields[2:]
+        if (not block.isdigit() or int(block) < 1 or ch not in ("rgb", "lum")
+                or rest not in ([], ["floor"])):
+            raise ValueError(f"{part!r} is not BLOCK:rgb|lum[:floor]")
+        out.append((int(block), ch == "lum", rest == ["floor"]))
+    return out
+
+
+def luminance_variance(rounds: np.ndarray, spp_round: float) -> tuple[np.ndarray, np.ndarray]:
+    """(variance per sample, mean) of each pixel's luminance, both (P,), from (K, H, W, 3)
+    equal-spp rounds of ``spp_round`` samples each (K >= 2)."""
+    lum = np.asarray(rounds, np.float64).reshape(len(rounds), -1, 3) @ LUMINANCE
+    return lum.var(axis=0, ddof=1) * float(spp_round), lum.mean(axis=0)

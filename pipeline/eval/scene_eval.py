@@ -27,8 +27,8 @@ from pipeline.eval.methods import METHODS, EvalContext, GuideConfig, Oracle, mak
 from pipeline.eval.pilot import FRAMES, TARGETS
 from pipeline.seeds import uint32_seed
 
-TEST_VARIANTS = ((8, False, False), (16, True, False), (16, True, True), (8, False, True))
-"""(block, luminance, reference floor) of the unbiasedness test configurations each report
+TEST_VARIANTS = "8:rgb,16:lum,16:lum:floor,8:rgb:floor"
+"""The unbiasedness test configurations (``metrics.parse_unbiasedness_configs``) each report
 also gives, on the same rounds."""
 
 
@@ -207,9 +207,8 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
                      samples_depth=o.samples_depth, samples_spl=o.samples_spl,
                      guide=GuideConfig(o.guide_target, o.guide_frame, o.alpha_max, o.alpha_z,
                                        o.gate))
-    ref_lum = ref.stacked().reshape(ref.count, -1, 3) @ metrics.LUMINANCE
-    ec.pt_variance = ref_lum.var(axis=0, ddof=1) * (ref_result.spp / ref.count)
-    ec.ref_luminance = ref_lum.mean(axis=0)
+    ec.pt_variance, ec.ref_luminance = metrics.luminance_variance(
+        ref.stacked(), ref_result.spp / ref.count)
     methods = [make_method(m) for m in o.methods]
     results, finals, tests, squares = [], {}, {}, {}
     budgets = sorted(float(b) for b in o.budgets)
@@ -273,10 +272,10 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
                 spp=spp if o.test_floor else None)
             # The same rounds under the other configurations of the test, for comparison.
             variants[name] = {
-                f"{b}:{'lum' if lum else 'rgb'}{':floor' if fl else ''}":
+                metrics.unbiasedness_config_name((b, lum, fl)):
                 metrics.unbiasedness_test(r, ref, b, o.test_alpha, luminance=lum,
                                           spp=spp if fl else None)
-                for b, lum, fl in TEST_VARIANTS}
+                for b, lum, fl in metrics.parse_unbiasedness_configs(TEST_VARIANTS)}
     rep = report.build_report(
         spec, ref_result, results, tests, resolution=(w, h), max_depth=o.max_depth, pixel=pixel,
         extra={"options": {"reference_spp": o.reference_spp, "seed": o.seed,

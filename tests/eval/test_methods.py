@@ -176,7 +176,7 @@ def test_the_gate_sends_a_guide_that_cannot_help_to_path(mi, guided):
     from dataclasses import replace
 
     from pipeline.eval.methods import EvalContext, gate, guided_integrator
-    from pipeline.eval.metrics import LUMINANCE
+    from pipeline.eval.metrics import luminance_variance
 
     scene = cornell(mi, "diffuse", 16)
     ec = EvalContext(mi, scene, DEPTH, 3, (8, 8))
@@ -192,8 +192,7 @@ def test_the_gate_sends_a_guide_that_cannot_help_to_path(mi, guided):
     assert why["gate"] == "path" and prior == [] and not built
     assert type(integ).__name__ != "GuidedIntegrator"
     ref = rounds(mi, scene, mi.load_dict({"type": "path", "max_depth": DEPTH}), 10, k=8, spp=256)
-    lum = ref.stacked().reshape(8, -1, 3) @ LUMINANCE
-    ec.pt_variance, ec.ref_luminance = lum.var(axis=0, ddof=1) * 256, lum.mean(axis=0)
+    ec.pt_variance, ec.ref_luminance = luminance_variance(ref.stacked(), 256)
     integ, why, prior = gate(ec, guide, build, given=True)
     assert why["gate_variance_from"] == "reference" and why["predicted_variance_ratio"] < 0.9
     assert built and "cost_ratio" in why
