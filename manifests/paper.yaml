@@ -60,7 +60,7 @@ scenegen:                   # section 6.1: 20 scenes randomized to ~300
     - {base: mirror-alcove, variants: 11}
     - {base: glass-objects, variants: 11}
     - {base: glass-window, variants: 11}
-    - {base: cornell-box, variants: 11}
+    - {base: box-room, variants: 11}
     - {base: sphere-on-plane, variants: 11}
 
 groundtruth:

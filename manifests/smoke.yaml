@@ -25,7 +25,7 @@ scenegen:
   preview_spp: 8
   max_tries: 4
   scenes:                   # 2 base scenes x 2 variants
-    - {base: cornell-box, variants: 2}
+    - {base: box-room, variants: 2}
     - {base: slit-room, variants: 2}
 
 groundtruth:

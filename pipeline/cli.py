@@ -31,6 +31,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="run folder (default: runs/<manifest name>/)")
     p.add_argument("--variant", choices=("llvm_ad_rgb", "cuda_ad_rgb"), default=None,
                    help="Mitsuba variant (default: manifest render.variant)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default=None,
+                   help="torch device of the training stages (default: manifest runner.device)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--limit", type=int, default=None, metavar="N",
                    help="run only the first N tasks of each stage (to measure what a big "
@@ -88,7 +90,7 @@ def _effective_manifest(args: argparse.Namespace) -> tuple[Manifest, str]:
 def _run_stages(args: argparse.Namespace, names: list[str]) -> int:
     from pipeline.render.variant import init_mitsuba, threads_per_worker
     from pipeline.runner import make_executor, run_stage
-    from pipeline.runner.stage import load_stage
+    from pipeline.runner.stage import load_stage, write_resolved_manifest
 
     manifest, source = _effective_manifest(args)
     out_root = args.out or Path("runs") / manifest.name
@@ -97,6 +99,15 @@ def _run_stages(args: argparse.Namespace, names: list[str]) -> int:
         raise InputError(f"--workers = {workers}: expected 0 or more")
     n = workers if workers else (os.cpu_count() or 1)
     init_mitsuba(manifest.render.variant, source=source)  # fail fast, before any work
+    device = args.device or manifest.runner.device
+    if device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            where = "--device" if args.device else f"{args.manifest}: runner.device"
+            raise InputError(f"{where} = 'cuda': torch sees no CUDA device")
+    write_resolved_manifest(out_root, manifest.model_copy(
+        update={"runner": manifest.runner.model_copy(update={"device": device})}))
     executor = make_executor(workers, manifest.runner.tasks_per_worker)
     threads = threads_per_worker(n)
     code = EXIT_OK
@@ -106,7 +117,8 @@ def _run_stages(args: argparse.Namespace, names: list[str]) -> int:
         report = run_stage(stage, manifest, out_root,
                            make_executor(0, 1) if exclusive else executor,
                            progress=not args.no_progress,
-                           threads=os.cpu_count() if exclusive else threads, limit=args.limit)
+                           threads=os.cpu_count() if exclusive else threads, limit=args.limit,
+                           device=device)
         print(f"{name}: {report.ran} ran, {report.skipped} already done, "
               f"{len(report.failed)} failed ({report.seconds:.1f} s)")
         for tid, err in report.failed.items():

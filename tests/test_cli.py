@@ -21,6 +21,7 @@ def test_help_everywhere(repo_root, args):
     assert r.returncode == 0 and "usage:" in r.stdout
 
 
+@pytest.mark.slow
 def test_run_smoke_says_which_stages_ran(repo_root, tmp_path):
     r = _cli(repo_root, "run", "--manifest", "manifests/smoke.yaml", "--out", str(tmp_path / "o"))
     assert r.returncode == 0, r.stderr
@@ -37,6 +38,26 @@ def test_run_smoke_says_which_stages_ran(repo_root, tmp_path):
                                      "samples"}
     for m in scene["methods"].values():
         assert len(m["rmse"]) == 2 and all(r > 0 for r in m["rmse"]) and m["unbiased"] is not None
+    # Every task folder records what its hash is made of; the run root has the resolved manifest.
+    import yaml
+
+    from pipeline.manifest import load_manifest, parse_manifest
+    from pipeline.runner.task import task_hash
+
+    root = tmp_path / "o"
+    resolved = yaml.safe_load((root / "manifest.resolved.yaml").read_text())
+    assert (parse_manifest(resolved).model_dump()
+            == load_manifest(repo_root / "manifests/smoke.yaml").model_dump())
+    assert resolved["runner"]["device"] == "cpu" and "hierarchy" in resolved
+    for stage in ("scenegen", "groundtruth", "eval"):
+        index = json.loads((root / stage / "index.json").read_text())
+        assert index["tasks"]
+        for tid, folder in index["tasks"].items():
+            record = json.loads((root / stage / folder / "task.json").read_text())
+            assert record["stage"] == stage and record["task"] == tid
+            assert folder == f"{tid}.{task_hash(record)}"
+            assert set(record["packages"]) == {"mitsuba", "drjit", "torch", "numpy"}
+        assert not any((root / stage / ".work").glob("*")), "work folders outlive their tasks"
 
 
 def test_cuda_variant_without_gpu_is_a_clear_error(repo_root, mi):

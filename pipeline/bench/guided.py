@@ -4,7 +4,7 @@ Both render the same scene at the same max depth and spp in the same run (median
 alternating repetitions after a warm-up). The guide is a uniform depth-2 hierarchy (256 leaves)
 with random leaf values, tile normals from the first hits and alpha = 0.5: the per-sample work of
 guiding (leaf search, point location, the mixture pdf at NEE and emitter hits) is all there.
-Goal (issue 5): ``ratio = guided_s_per_spp / path_s_per_spp <= 1.2``.
+Goal: ``ratio = guided_s_per_spp / path_s_per_spp <= 1.2``.
 """
 
 from __future__ import annotations
@@ -28,8 +28,9 @@ def bench_guided(scene_spec: str, max_depth: int = 8, spp: int = 16, repeats: in
     mi = init_mitsuba(variant, source="--variant")
     import drjit as dr
 
-    from pipeline.eval.guided import PixelGuide, register
     from pipeline.render.firsthit import first_hits
+    from pipeline.render.guided.integrator import register
+    from pipeline.render.guided.pixel import PixelGuide
 
     register()
     scene = load_scene(scene_spec)

@@ -26,15 +26,19 @@ def bench_guides(scene_spec: str, methods: list[str], out: Path, cache: Path | N
                  width: int = 96, max_depth: int = 8, reference_spp: int = 65536,
                  spp: int = 256, repeats: int = 4, oracle_spl: int = 2,
                  variant: str = "llvm_ad_rgb", seed: int = 0) -> dict[str, Any]:
-    from pipeline.eval.methods import EvalContext, Oracle, guided_integrator, make_method
-    from pipeline.eval.scene_eval import SceneOptions, scene_and_reference
+    from pipeline.eval.context import EvalContext
+    from pipeline.eval.methods import Oracle, make_method
+    from pipeline.eval.scene_eval import SceneRun, scene_and_reference
+    from pipeline.manifest.schema import EvalConfig, RenderConfig
+    from pipeline.render.guided.integrator import guided_integrator
 
-    o = SceneOptions(width=width, max_depth=max_depth, reference_spp=reference_spp,
-                     variant=variant, seed=seed, progress=False)
-    mi, scene, ref_rounds, ref_result = scene_and_reference(scene_spec, out, o, cache)
+    cfg = EvalConfig(width=width, max_depth=max_depth, reference_spp=reference_spp,
+                     oracle_spl=oracle_spl)
+    run = SceneRun(seed, RenderConfig(variant=variant), progress=False)
+    mi, scene, ref_rounds, ref_result = scene_and_reference(scene_spec, out, cfg, run, cache)
     ref = ref_rounds.mean
     h, w = ref.shape[:2]
-    ec = EvalContext(mi, scene, max_depth, seed, (w // 2, h // 2), oracle_spl=oracle_spl)
+    ec = EvalContext(mi, scene, max_depth, seed, (w // 2, h // 2), cfg)
     integrators = {"path": mi.load_dict({"type": "path", "max_depth": max_depth})}
     stats: dict[str, Any] = {}
     for name in methods:
@@ -42,7 +46,7 @@ def bench_guides(scene_spec: str, methods: list[str], out: Path, cache: Path | N
         if not isinstance(m, Oracle):
             raise ValueError(f"--methods: {name} is not an oracle")
         guide = m.guide(ec)
-        integrators[name] = guided_integrator(ec, guide)
+        integrators[name] = guided_integrator(max_depth, guide.pixel_guide())
         stats[name] = {k: guide.stats[k] for k in ("alpha_mean", "alpha_zero_fraction",
                                                      "first_bounce_variance_ratio")}
     times: dict[str, list[float]] = {k: [] for k in integrators}

@@ -89,10 +89,11 @@ def bench_sdtree(scene_spec: str, configs: list[Config], max_depth: int = 8,
     import drjit as dr
 
     from pipeline.eval.budget import spp_weighted_mean
-    from pipeline.eval.guided import register
-    from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr
-    from pipeline.eval.sdtree.method import SDTreeDirectionGuide, training_pass
-    from pipeline.eval.sdtree.tree import SDTree
+    from pipeline.eval.sdtree.method import training_pass
+    from pipeline.render.guided.integrator import register
+    from pipeline.render.guided.sdtree.direction_guide import SDTreeDirectionGuide
+    from pipeline.render.guided.sdtree.guide_dr import SDTreeGuideDr
+    from pipeline.render.guided.sdtree.tree import SDTree
     from pipeline.seeds import uint32_seed
 
     if repeats < 2:

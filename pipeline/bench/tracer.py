@@ -1,8 +1,9 @@
 """Benchmark: our incident radiance tracer against Mitsuba's own ``path`` integrator.
 
 Both trace the same number of paths per pixel at the same max depth in the same scene and run:
-ours from the first hits of the camera rays in cosine-distributed directions (what the ground-truth
-stage does), Mitsuba's as ``mi.render`` from the camera. Kernels are compiled in a warm-up round;
+ours from the first non-specular vertices of camera rays through jittered pixel positions
+(``render.firsthit``) in cosine-distributed directions (what the ground-truth stage does),
+Mitsuba's as ``mi.render`` from the camera. Kernels are compiled in a warm-up round;
 the repetitions alternate between the two so drift on a shared machine hits both. Target:
 ``ratio = ours / mitsuba >= 0.9`` paths per second.
 """
@@ -18,7 +19,7 @@ import numpy as np
 from pipeline.bench.timing import alternate
 from pipeline.directions.frames import to_world
 from pipeline.directions.square import square_to_local
-from pipeline.render.camera import primary_hits
+from pipeline.render.firsthit import first_hits
 from pipeline.render.scenes import load_scene
 from pipeline.render.tracer import IncidentRadianceTracer
 from pipeline.render.variant import init_mitsuba
@@ -40,8 +41,11 @@ def bench_tracer(scene_spec: str, max_depth: int = 8, spp: int = 16, repeats: in
     scene = load_scene(scene_spec)
     sensor = scene.sensors()[0]
     width, height = (int(x) for x in sensor.film().crop_size())
-    hits = primary_hits(scene, spp=spp, seed=uint32_seed(seed, "bench", "camera"))
-    p, n = hits.points[hits.valid], hits.normals[hits.valid]
+    pix = np.repeat(np.arange(width * height), spp)
+    jitter = task_rng(seed, "bench", "camera").random((pix.size, 2))
+    film = np.stack([pix % width, pix // width], -1) + jitter
+    hits = first_hits(mi, scene, film, seed=uint32_seed(seed, "bench", "camera"))
+    p, n = hits.position[hits.valid], hits.normal[hits.valid]
     w = cosine_directions(n, task_rng(seed, "bench", "directions"))
     tracer = IncidentRadianceTracer(scene, max_depth)
     path = mi.load_dict({"type": "path", "max_depth": max_depth})

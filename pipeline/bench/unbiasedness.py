@@ -44,13 +44,16 @@ def bench_unbiasedness(scene_spec: str, out: Path, cache: Path | None, *, width:
     """``method``: "pt", or an oracle of the harness (its guide as ``eval-scene`` makes it,
     rendered without the gate), to tell a bias (rejections that grow with the spp) from a
     heavy tail (rejections that do not)."""
-    from pipeline.eval.methods import EvalContext, Oracle, guided_integrator, make_method
-    from pipeline.eval.scene_eval import SceneOptions, scene_and_reference
+    from pipeline.eval.context import EvalContext
+    from pipeline.eval.methods import Oracle, make_method
+    from pipeline.eval.scene_eval import SceneRun, scene_and_reference
+    from pipeline.manifest.schema import EvalConfig, RenderConfig
+    from pipeline.render.guided.integrator import guided_integrator
 
     tests = tests or [(8, False, False), (16, True, True)]
-    o = SceneOptions(width=width, max_depth=max_depth, reference_spp=reference_spp,
-                     variant=variant, seed=seed, progress=False)
-    mi, scene, ref, ref_result = scene_and_reference(scene_spec, out, o, cache)
+    cfg = EvalConfig(width=width, max_depth=max_depth, reference_spp=reference_spp)
+    run = SceneRun(seed, RenderConfig(variant=variant), progress=False)
+    mi, scene, ref, ref_result = scene_and_reference(scene_spec, out, cfg, run, cache)
     if method == "pt":
         integrator = mi.load_dict({"type": "path", "max_depth": max_depth})
     else:
@@ -58,8 +61,8 @@ def bench_unbiasedness(scene_spec: str, out: Path, cache: Path | None, *, width:
         if not isinstance(m, Oracle):
             raise ValueError(f"--method {method}: pt or an oracle")
         w, h = (int(x) for x in scene.sensors()[0].film().size())
-        ec = EvalContext(mi, scene, max_depth, seed, (w // 2, h // 2))
-        integrator = guided_integrator(ec, m.guide(ec))
+        ec = EvalContext(mi, scene, max_depth, seed, (w // 2, h // 2), cfg)
+        integrator = guided_integrator(max_depth, m.guide(ec).pixel_guide())
     results: dict[str, list[dict[str, Any]]] = {unbiasedness_config_name(t): [] for t in tests}
     for s in range(seeds):
         imgs = np.stack([render_image(mi, scene, integrator, spp_round,

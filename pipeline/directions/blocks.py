@@ -37,14 +37,6 @@ def block_bounds(depth, iu, iv) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     return iu * inv, (iu + 1) * inv, iv * inv, (iv + 1) * inv
 
 
-def block_of(u, v, depth) -> tuple[np.ndarray, np.ndarray]:
-    """The (iu, iv) of the depth-``depth`` block containing (u, v) (u, v in [0, 1], 1 clamps)."""
-    n = blocks_per_axis(depth)
-    iu = np.clip(np.floor(np.asarray(u, dtype=np.float64) * n).astype(np.int64), 0, n - 1)
-    iv = np.clip(np.floor(np.asarray(v, dtype=np.float64) * n).astype(np.int64), 0, n - 1)
-    return iu, iv
-
-
 def parent(depth, iu, iv) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     depth = np.asarray(depth, dtype=np.int64)
     if np.any(depth < 1):
@@ -59,11 +51,6 @@ def children(depth, iu, iv) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     slot = np.arange(CHILDREN)
     return (np.broadcast_to(depth + 1, depth.shape[:-1] + (CHILDREN,)),
             SPLIT * iu + slot // SPLIT, SPLIT * iv + slot % SPLIT)
-
-
-def child_slot(iu, iv) -> np.ndarray:
-    """Index 0..15 of a block (of depth >= 1) among its parent's children."""
-    return (np.asarray(iu) % SPLIT) * SPLIT + np.asarray(iv) % SPLIT
 
 
 def contains(depth, iu, iv, depth2, iu2, iv2) -> np.ndarray:

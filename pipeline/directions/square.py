@@ -63,8 +63,3 @@ def local_to_square(x: Any, y: Any, z: Any) -> tuple[Any, Any, Any]:
     v = op.minimum(op.maximum(v, 0.0), ONE_MINUS_EPS)
     return u, v, z > 0.0
 
-
-def pdf_square_to_solid_angle(pdf_square: Any, cos_theta: Any) -> Any:
-    """Density over the square -> density per unit solid angle (zero below the horizon)."""
-    op = _Ops(cos_theta)
-    return pdf_square * op.maximum(cos_theta, 0.0) * INV_PI

@@ -21,7 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.eval.metrics import EPSILON, LUMINANCE, relative_error_image
+from pipeline.eval.metrics import EPSILON, relative_error_image
+from pipeline.imaging import LUMINANCE
 from pipeline.seeds import uint32_seed
 
 
@@ -93,26 +94,28 @@ def diagnose(spec: str, method: str, out: Path, cache: Path | None, *, width: in
              top: int = 200, seed: int = 0, variant: str = "llvm_ad_rgb") -> dict[str, Any]:
     """The diagnosis of ``method`` (an oracle or ``samples``) on ``spec``; PNGs under ``out``."""
     from pipeline.eval.budget import render_image
-    from pipeline.eval.methods import EvalContext, Oracle, Samples, guided_integrator, make_method
-    from pipeline.eval.scene_eval import SceneOptions, scene_and_reference
+    from pipeline.eval.context import EvalContext
+    from pipeline.eval.methods import Oracle, Samples, make_method
+    from pipeline.eval.scene_eval import SceneRun, scene_and_reference
+    from pipeline.manifest.schema import EvalConfig, RenderConfig
     from pipeline.render.firsthit import first_hits
+    from pipeline.render.guided.integrator import guided_integrator
     from pipeline.storage.images import write_image
 
-    o = SceneOptions(width=width, max_depth=max_depth, reference_spp=reference_spp,
-                     variant=variant, seed=seed, progress=False)
-    mi, scene, ref_rounds, ref_result = scene_and_reference(spec, out, o, cache)
+    cfg = EvalConfig(width=width, max_depth=max_depth, reference_spp=reference_spp)
+    run = SceneRun(seed, RenderConfig(variant=variant), progress=False)
+    mi, scene, ref_rounds, ref_result = scene_and_reference(spec, out, cfg, run, cache)
     ref = ref_rounds.mean
     h, w = ref.shape[:2]
-    ec = EvalContext(mi, scene, max_depth, seed, (w // 2, h // 2))
+    ec = EvalContext(mi, scene, max_depth, seed, (w // 2, h // 2), cfg)
     m = make_method(method)
     if isinstance(m, Oracle):
         guide = m.guide(ec)
     elif isinstance(m, Samples):
-        guide = ec.pilot(ec.guide.with_tokens(m.tokens), [ec.samples_depth], ec.samples_spl,
-                         uint32_seed(seed, "samples"))[ec.samples_depth]
+        guide = m.guide(ec, seed)
     else:
         raise ValueError(f"{method}: only oracles and 'samples' have a per-pixel guide")
-    guided = guided_integrator(ec, guide)
+    guided = guided_integrator(max_depth, guide.pixel_guide())
     path = mi.load_dict({"type": "path", "max_depth": max_depth})
     err = {}
     for name, integ in (("guided", guided), ("path", path)):
@@ -129,8 +132,8 @@ def diagnose(spec: str, method: str, out: Path, cache: Path | None, *, width: in
     centre, scale = hits.position.astype(np.float64), np.maximum(hits.depth, 1e-6)
     tails = {}
     for name, alpha in (("guided", guide.alpha), ("alpha0", np.zeros_like(guide.alpha))):
-        integ = guided_integrator(ec, guide) if name == "guided" else guided_integrator(
-            ec, _with_alpha(guide, alpha))
+        integ = guided_integrator(max_depth, (guide if name == "guided"
+                                              else _with_alpha(guide, alpha)).pixel_guide())
         tails[name] = _tail(_records(mi, scene, integ, spp, uint32_seed(seed, "diag", name)),
                             ref, alpha, centre, scale, top)
     return {"scene": spec, "method": method, "image": [w, h], "spp": spp, "renders": renders,

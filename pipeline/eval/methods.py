@@ -13,152 +13,25 @@ The oracles and ``samples`` use the guide target and per-pixel selection probabi
 tokens override it per method), and the ``gate`` that renders with ``path`` where the guide
 promises no gain at its cost. The SD-tree has its own, learned online. Each method also gives,
 for one chosen pixel, its guiding density over the pixel's square (u rows, v columns).
+
+``make_method`` is the registry of methods by name: the only module that imports both the
+methods here and the SD-tree's (both build on ``context``).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from pipeline.directions.square import square_to_local
 from pipeline.eval.budget import BudgetRun, render_budget, render_image
+from pipeline.eval.context import SQUARE_RES, EvalContext, GuideConfig, Method, square_image
 from pipeline.eval.metrics import EPSILON, luminance_variance
-from pipeline.eval.pilot import FRAMES, TARGETS, PilotGuide, pilot_guides
+from pipeline.eval.pilot import PilotGuide
+from pipeline.eval.sdtree.method import SDTreeMethod
+from pipeline.manifest.method_names import parse_method_name
 from pipeline.seeds import uint32_seed
-
-ORACLE_DEPTHS = (1, 2, 3)
-SQUARE_RES = 64
-
-
-@dataclass(frozen=True)
-class GuideConfig:
-    """How a pilot-built per-pixel guide is made and used (DESIGN.md section 7)."""
-
-    target: str = "T"
-    """"T": the part of L_i that NEE does not sample well; "L": the full L_i."""
-    frame: str = "vertex"
-    """The square's frame: "pixel" (the pixel centre's vertex), "vertex" (each path's own vertex
-    where it agrees with the pixel centre's, else no guiding) or "tile"."""
-    alpha_max: float = 0.8
-    """Largest selection probability."""
-    alpha_z: float = 0.0
-    """Shrinkage of the selection probability toward 0 (``pilot.choose_alpha``'s ``z``)."""
-    gate: bool = True
-    """Render with Mitsuba's ``path`` when the guide's predicted variance ratio times its
-    measured cost per sample does not promise a gain (``gate``)."""
-
-    @property
-    def pilot_frame(self) -> str:
-        """The frame the pilot traces in: the "vertex" frame uses the "pixel" frame's pilot."""
-        return "pixel" if self.frame == "vertex" else self.frame
-
-    def with_tokens(self, tokens: list[str]) -> GuideConfig:
-        """This configuration with a method name's suffix tokens applied: "T"/"L", a frame,
-        "aNN" (alpha_max NN %), "zX" (alpha_z X), "gate"/"nogate". ValueError if unknown."""
-        cfg = self
-        for t in tokens:
-            if t in TARGETS:
-                cfg = replace(cfg, target=t)
-            elif t in FRAMES:
-                cfg = replace(cfg, frame=t)
-            elif t in ("gate", "nogate"):
-                cfg = replace(cfg, gate=t == "gate")
-            elif t[:1] == "a" and t[1:].isdigit() and 0 <= int(t[1:]) < 100:
-                cfg = replace(cfg, alpha_max=int(t[1:]) / 100)
-            elif t[:1] == "z" and _is_number(t[1:]) and float(t[1:]) >= 0:
-                cfg = replace(cfg, alpha_z=float(t[1:]))
-            else:
-                raise ValueError(t)
-        return cfg
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
-
-
-@dataclass
-class EvalContext:
-    """What every method of one scene's evaluation shares."""
-
-    mi: Any
-    scene: Any
-    max_depth: int
-    seed: int
-    pixel: tuple[int, int]
-    """(x, y) of the pixel whose guiding distributions the report shows."""
-    oracle_spl: int = 2
-    """Pilot samples per depth-3 leaf for the oracles (4096 leaves: 8192 rays per pixel)."""
-    samples_depth: int = 2
-    samples_spl: int = 2
-    guide: GuideConfig = GuideConfig()
-    """The default guide configuration of the oracles and ``samples``."""
-    tile: int = 8
-    """Tile side in pixels of the oracles' tile frames (``oracle-dD-tile``)."""
-    pt_variance: np.ndarray | None = None
-    """(P,) the path tracer's luminance variance per sample of each pixel, from the reference's
-    rounds (given to the oracles' gate, as their GT is)."""
-    ref_luminance: np.ndarray | None = None
-    """(P,) the reference's luminance."""
-    _oracle: dict[tuple, dict[int, PilotGuide]] = field(default_factory=dict)
-    oracle_s: float = 0.0
-
-    @property
-    def size(self) -> tuple[int, int]:
-        w, h = self.scene.sensors()[0].film().size()
-        return int(w), int(h)
-
-    def pilot(self, cfg: GuideConfig, depths: list[int], spl: int, seed: int) -> dict[int,
-                                                                                  PilotGuide]:
-        """Pilot guides of ``depths`` made as ``cfg`` says (``GuideConfig.pilot_frame``)."""
-        guides = pilot_guides(self.mi, self.scene, depths, spl, self.max_depth, seed,
-                              cfg.alpha_max, target=cfg.target, frame=cfg.pilot_frame,
-                              tile=self.tile, alpha_z=cfg.alpha_z)
-        return {d: replace(g, frame=cfg.frame) for d, g in guides.items()}
-
-    def oracle_guides(self, cfg: GuideConfig) -> dict[int, PilotGuide]:
-        """The dense-pilot guides of every oracle depth for one configuration, made once."""
-        key = (cfg.target, cfg.pilot_frame, cfg.alpha_max, cfg.alpha_z)
-        if key not in self._oracle:
-            t0 = time.perf_counter()
-            self._oracle[key] = self.pilot(cfg, list(ORACLE_DEPTHS), self.oracle_spl,
-                                           uint32_seed(self.seed, "oracle"))
-            self.oracle_s += time.perf_counter() - t0
-        return {d: replace(g, frame=cfg.frame) for d, g in self._oracle[key].items()}
-
-    def pixel_frame(self) -> tuple[np.ndarray, np.ndarray, bool]:
-        """(position, normal, valid) of the chosen pixel's first vertex (pixel centre)."""
-        from pipeline.render.firsthit import first_hits
-
-        x, y = self.pixel
-        hits = first_hits(self.mi, self.scene, np.array([[x + 0.5, y + 0.5]]), seed=self.seed)
-        return hits.position[0], hits.normal[0], bool(hits.valid[0])
-
-    def square_directions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """For the chosen pixel's first vertex: (position, world directions at the centres of an
-        R x R grid over its square, their cosines); None if the pixel has no such vertex."""
-        from pipeline.directions.frames import to_world
-
-        pos, normal, ok = self.pixel_frame()
-        if not ok:
-            return None
-        c = (np.arange(SQUARE_RES) + 0.5) / SQUARE_RES
-        u, v = np.meshgrid(c, c, indexing="ij")
-        local = np.stack(square_to_local(u.ravel(), v.ravel()), -1)
-        world = to_world(local, np.broadcast_to(normal, local.shape))
-        return pos, world, local[:, 2]
-
-
-def square_image(pdf_solid: Any, cos: np.ndarray) -> np.ndarray:
-    """Solid-angle densities at ``square_directions`` -> the (R, R) density over the square."""
-    p = np.asarray(pdf_solid, np.float64) * np.pi / np.maximum(cos, 1e-12)
-    return p.reshape(SQUARE_RES, SQUARE_RES)
 
 
 def bsdf_square_density(ec: EvalContext) -> np.ndarray | None:
@@ -186,16 +59,6 @@ def bsdf_square_density(ec: EvalContext) -> np.ndarray | None:
     return square_image(pdf, cos)
 
 
-class Method:
-    name = ""
-
-    def run(self, ec: EvalContext, budget_s: float, seed: int, on_round=None) -> BudgetRun:
-        raise NotImplementedError
-
-    def guide_square(self, ec: EvalContext) -> np.ndarray | None:
-        return None
-
-
 class PathTracer(Method):
     name = "pt"
 
@@ -207,20 +70,6 @@ class PathTracer(Method):
 
     def guide_square(self, ec: EvalContext) -> np.ndarray | None:
         return bsdf_square_density(ec)
-
-
-def guided_integrator(ec: EvalContext, guide: PilotGuide) -> Any:
-    """The ``guided`` integrator of a pilot guide, at the evaluation's depth."""
-    from pipeline.directions.guiding_dr import LeafDistributionDr
-    from pipeline.eval.guided import PixelGuide, register
-
-    register()
-    integrator = ec.mi.load_dict({"type": "guided", "max_depth": ec.max_depth})
-    dist = LeafDistributionDr.from_values(guide.hierarchy, guide.values, guide.floor)
-    integrator.set_guide(PixelGuide.from_numpy(dist, guide.normals, guide.alpha,
-                                               guide.width, guide.height,
-                                               vertex_frame=guide.frame == "vertex"))
-    return integrator
 
 
 def predicted_variance_ratio(guide: PilotGuide, v_pt: np.ndarray, ref_l: np.ndarray) -> float:
@@ -298,15 +147,21 @@ def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
         "gate_probe_spp": sum(n for n, _ in prior), **decision}, prior
 
 
+def _guided(ec: EvalContext, guide: PilotGuide) -> Any:
+    """The ``guided`` integrator of a pilot guide, at the evaluation's depth."""
+    from pipeline.render.guided.integrator import guided_integrator
+
+    return guided_integrator(ec.max_depth, guide.pixel_guide())
+
+
 def _render_guided(ec: EvalContext, guide: PilotGuide, cfg: GuideConfig, budget_s: float,
                    seed: int, t_start: float, on_round=None, given: bool = False) -> BudgetRun:
     decision: dict[str, Any] = {}
     prior: list[tuple[int, np.ndarray]] = []
     if cfg.gate:
-        integrator, decision, prior = gate(ec, guide, lambda: guided_integrator(ec, guide),
-                                           given)
+        integrator, decision, prior = gate(ec, guide, lambda: _guided(ec, guide), given)
     else:
-        integrator = guided_integrator(ec, guide)
+        integrator = _guided(ec, guide)
     run = render_budget(ec.mi, ec.scene, integrator, budget_s, seed, t_start, on_round=on_round)
     run.prior = prior
     run.extra = {**guide.stats, **decision}
@@ -357,33 +212,29 @@ class Samples(Method):
         self.name = "-".join(["samples", *self.tokens])
         self._last: PilotGuide | None = None
 
+    def guide(self, ec: EvalContext, seed: int) -> PilotGuide:
+        """The sparse pilot's guide (``samples_depth``, ``samples_spl``), traced now."""
+        depth = ec.settings.samples_depth
+        return ec.pilot(ec.guide.with_tokens(self.tokens), [depth], ec.settings.samples_spl,
+                        uint32_seed(seed, "samples"))[depth]
+
     def run(self, ec: EvalContext, budget_s: float, seed: int, on_round=None) -> BudgetRun:
         t_start = time.perf_counter()
-        cfg = ec.guide.with_tokens(self.tokens)
-        guide = ec.pilot(cfg, [ec.samples_depth], ec.samples_spl,
-                         uint32_seed(seed, "samples"))[ec.samples_depth]
-        self._last = guide
-        return _render_guided(ec, guide, cfg, budget_s, seed, t_start, on_round)
+        guide = self._last = self.guide(ec, seed)
+        return _render_guided(ec, guide, ec.guide.with_tokens(self.tokens), budget_s, seed,
+                              t_start, on_round)
 
     def guide_square(self, ec: EvalContext) -> np.ndarray | None:
         return _pixel_square(ec, self._last)
 
 
 def make_method(name: str) -> Method:
-    """A method by its report name (see the module docstring)."""
-    if name == "pt":
+    """A method by its report name (``pipeline.manifest.method_names``; ValueError if none)."""
+    parsed = parse_method_name(name)
+    if parsed.kind == "pt":
         return PathTracer()
-    if name == "samples" or name.startswith("samples-"):
-        return Samples(name.split("-")[1:])
-    if name.startswith("oracle-d"):
-        depth, *tokens = name[8:].split("-")
-        if depth.isdigit() and int(depth) in ORACLE_DEPTHS:
-            return Oracle(int(depth), tokens)
-    if name == "sdtree":
-        from pipeline.eval.sdtree.method import SDTreeMethod
-
-        return SDTreeMethod()
-    raise ValueError(name)
-
-
-METHODS = ("pt", "sdtree", "oracle-d1", "oracle-d2", "oracle-d3", "samples")
+    if parsed.kind == "samples":
+        return Samples(list(parsed.tokens))
+    if parsed.kind == "oracle":
+        return Oracle(parsed.depth, list(parsed.tokens))
+    return SDTreeMethod()

@@ -36,20 +36,13 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from pipeline.imaging import LUMINANCE
+
 EPSILON = 0.01
 """The constant in the rMSE denominator ``ref^2 + EPSILON``."""
 
 TRIM_FRACTION = 0.001
 """Fraction of pixels (highest per-pixel error) that ``rmse_trimmed`` discards by default."""
-
-LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
-
-
-def luminance(c: Any) -> Any:
-    """Rec. 709 luminance of an RGB colour with channels ``c[0..2]`` (numpy or Dr.Jit)."""
-    w = [float(x) for x in LUMINANCE]
-    return c[0] * w[0] + c[1] * w[1] + c[2] * w[2]
-"""Rec. 709 luminance weights of linear RGB."""
 
 
 def json_float(x: float) -> float | str:

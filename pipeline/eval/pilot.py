@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -44,10 +44,15 @@ from pipeline.directions.blocks import blocks_per_axis
 from pipeline.directions.guiding import DEFAULT_FLOOR, LeafDistribution, leaf_probabilities
 from pipeline.directions.hierarchy import Hierarchy
 from pipeline.directions.square import local_to_square, square_to_local
-from pipeline.eval.metrics import EPSILON, luminance
+from pipeline.eval.metrics import EPSILON
+from pipeline.imaging import luminance
+from pipeline.manifest.method_names import FRAMES, TARGETS
 from pipeline.render.firsthit import first_vertex
 from pipeline.render.tracer import IncidentRadianceTracer
 from pipeline.seeds import uint32_seed
+
+if TYPE_CHECKING:
+    from pipeline.render.guided.pixel import PixelGuide
 
 ALPHA_GRID = np.round(np.arange(0.0, 0.951, 0.05), 2)
 
@@ -77,7 +82,7 @@ class PilotGuide:
     frame: str = "pixel"
     """The guide's frame: "pixel" (the pixel centre's vertex), "tile" (``normals`` are tile
     normals) or "vertex" (each path's own first vertex, where its normal agrees with the pixel
-    centre's; see ``guided.PixelGuide``)."""
+    centre's; see ``pipeline.render.guided.pixel.PixelGuide``)."""
     stats: dict[str, Any] = field(default_factory=dict)
 
     def distribution(self) -> LeafDistribution:
@@ -89,6 +94,15 @@ class PilotGuide:
         c = (np.arange(resolution) + 0.5) / resolution
         u, v = np.meshgrid(c, c, indexing="ij")
         return dist.pdf(u.ravel(), v.ravel()).reshape(resolution, resolution)
+
+    def pixel_guide(self) -> PixelGuide:
+        """The ``PixelGuide`` the ``guided`` integrator samples (after ``init_mitsuba``)."""
+        from pipeline.directions.guiding_dr import LeafDistributionDr
+        from pipeline.render.guided.pixel import PixelGuide
+
+        dist = LeafDistributionDr.from_values(self.hierarchy, self.values, self.floor)
+        return PixelGuide.from_numpy(dist, self.normals, self.alpha, self.width, self.height,
+                                     vertex_frame=self.frame == "vertex")
 
 
 def _grid_to_leaves(h: Hierarchy, grid: np.ndarray) -> np.ndarray:
@@ -206,8 +220,6 @@ def _target(mi: Any, scene: Any, tracer: IncidentRadianceTracer, si: Any, nl: An
     return dr.select(active & dr.isfinite(t), dr.maximum(t, 0.0), 0.0)
 
 
-TARGETS = ("T", "L")
-FRAMES = ("pixel", "vertex", "tile")
 
 
 def _tile_normals(mi: Any, scene: Any, seed: int, tile: int) -> np.ndarray:

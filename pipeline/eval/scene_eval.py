@@ -12,7 +12,6 @@ each budget's repeats give the comparison with pt (``comparison``).
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -23,8 +22,9 @@ import numpy as np
 from tqdm import tqdm
 
 from pipeline.errors import InputError
-from pipeline.eval.methods import METHODS, EvalContext, GuideConfig, Oracle, make_method
-from pipeline.eval.pilot import FRAMES, TARGETS
+from pipeline.eval.context import EvalContext
+from pipeline.eval.methods import Oracle, make_method
+from pipeline.manifest.schema import EvalConfig, RenderConfig
 from pipeline.seeds import uint32_seed
 
 TEST_VARIANTS = "8:rgb,16:lum,16:lum:floor,8:rgb:floor"
@@ -32,85 +32,25 @@ TEST_VARIANTS = "8:rgb,16:lum,16:lum:floor,8:rgb:floor"
 also gives, on the same rounds."""
 
 
-@dataclass
-class SceneOptions:
-    """Options of one scene's evaluation (defaults sized for a 2-core machine)."""
+@dataclass(frozen=True)
+class SceneRun:
+    """Where one scene's evaluation draws its numbers from, beyond its settings (the manifest's
+    ``eval`` section, ``EvalConfig``): the seed, the render section, and whether it shows
+    progress bars."""
 
-    width: int = 96
-    """Image width; the height keeps the scene film's aspect ratio unless ``height`` is set."""
-    height: int | None = None
-    max_depth: int = 8
-    """Mitsuba's convention (1: emitters seen directly only)."""
-    reference_spp: int = 4096
-    budgets: tuple[float, ...] = (10.0, 30.0, 60.0)
-    methods: tuple[str, ...] = METHODS
     seed: int = 0
-    variant: str = "llvm_ad_rgb"
-    oracle_spl: int = 2
-    samples_depth: int = 2
-    samples_spl: int = 2
-    guide_target: str = GuideConfig.target
-    """What the oracles and ``samples`` guide toward: "T" or "L" (``methods.GuideConfig``)."""
-    guide_frame: str = GuideConfig.frame
-    """Their guide's frame: "pixel", "vertex" or "tile"."""
-    alpha_max: float = GuideConfig.alpha_max
-    alpha_z: float = GuideConfig.alpha_z
-    """Shrinkage of the selection probability toward 0 (0: the plain argmin)."""
-    gate: bool = GuideConfig.gate
-    """Render with ``path`` where the guide promises no gain at its measured cost."""
-    allow_missing_textures: bool = False
-    repeats: int = 5
-    """Independent runs of every method at every budget (seeds differ; the reference is one):
-    the report's entry is the run with the median rMSE, the others are listed with it, and its
-    ``comparison`` gives the mean and median rMSE and the ratio of means to pt with a paired
-    bootstrap interval (``comparison``). One run cannot say whether a guide helps."""
-    test_block: int = 8
-    """Side in pixels of the blocks the unbiasedness test compares."""
-    test_alpha: float = 0.01
-    """The unbiasedness test's family-wise false-alarm rate."""
-    test_luminance: bool = False
-    """Test the luminance of each block (one test a block) rather than each channel."""
-    test_floor: bool = True
-    """Floor the method's standard error at the reference's variance per sample at the method's
-    spp (``metrics.unbiasedness_test``'s ``spp``): heavy tails its own rounds missed."""
+    render: RenderConfig = RenderConfig()
+    """The variant, and the path depth where ``EvalConfig.max_depth`` is None."""
     progress: bool = True
 
 
-def check_options(o: SceneOptions) -> None:
-    """One-line errors naming the option (exit code 2 at the command line)."""
-    if o.width < 4 or (o.height is not None and o.height < 4):
-        raise InputError(f"--width/--height: at least 4 pixels, got {o.width} x {o.height}")
-    if o.max_depth < 2 and o.max_depth != -1:
-        raise InputError(f"--max-depth = {o.max_depth}: the guide needs a bounce (>= 2)")
-    if o.guide_target not in TARGETS or o.guide_frame not in FRAMES:
-        raise InputError(f"--guide-target/--guide-frame = {o.guide_target}/{o.guide_frame}: "
-                         f"expected one of {TARGETS} / {FRAMES}")
-    if not (0.0 <= o.alpha_max < 1.0) or not (o.alpha_z >= 0.0):
-        raise InputError(f"--alpha-max = {o.alpha_max} (in [0, 1)), --alpha-z = {o.alpha_z} "
-                         "(>= 0)")
-    if o.test_block < 1:
-        raise InputError(f"--test-block = {o.test_block}: at least 1 pixel")
-    if o.repeats < 1:
-        raise InputError(f"--repeats = {o.repeats}: at least 1")
-    if o.reference_spp < 16:
-        raise InputError(f"--reference-spp = {o.reference_spp}: at least 16 (16 rounds)")
-    if not o.budgets or any(not (b > 0 and math.isfinite(b)) for b in o.budgets):
-        raise InputError(f"--budgets = {list(o.budgets)}: positive seconds expected")
-    for m in o.methods:
-        try:
-            make_method(m)
-        except ValueError:
-            raise InputError(f"--methods: unknown method {m!r} (known: {', '.join(METHODS)})"
-                             ) from None
-    if len(set(o.methods)) != len(o.methods):
-        raise InputError(f"--methods: listed twice in {list(o.methods)}")
-
-
-def prepare_scene(spec: str, work: Path, o: SceneOptions) -> tuple[Path | None, list[Path]]:
+def prepare_scene(spec: str, work: Path, o: EvalConfig) -> tuple[Path | None, list[Path]]:
     """Import ``spec`` into ``work`` at the evaluation resolution -> (scene.xml, asset files).
 
-    Built-in ``cornell-box``: (None, [])."""
+    Built-in ``cornell-box``: (None, []). An imported scene goes through ``import-scene``'s checks
+    (``scenes.checks``) first, so bad input is one InputError naming the file and the field."""
     from pipeline.render.scenes import BUILTIN
+    from pipeline.scenes.checks import check_scene
     from pipeline.scenes.importer import gather_assets, load_scene_desc
     from pipeline.scenes.mitsuba_xml import write_xml
     from pipeline.scenes.model import Plugin
@@ -122,6 +62,7 @@ def prepare_scene(spec: str, work: Path, o: SceneOptions) -> tuple[Path | None, 
         raise InputError(f"{spec}: no such scene file (or built-in: {', '.join(BUILTIN)})")
     work.mkdir(parents=True, exist_ok=True)
     desc, _, _ = load_scene_desc(path, work, o.allow_missing_textures)
+    check_scene(desc, str(path))  # the checks of import-scene, before anything is rendered
     size = desc.film_size() or (768, 576)
     height = o.height or max(4, round(o.width * size[1] / size[0]))
     desc.set_film_size(o.width, height)
@@ -153,7 +94,7 @@ def _choose_pixel(mi: Any, scene: Any, seed: int) -> tuple[int, int]:
     return k % w, k // w
 
 
-def scene_and_reference(spec: str, out: Path, o: SceneOptions, cache: Path | None
+def scene_and_reference(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Path | None
                         ) -> tuple[Any, Any, Any, Any]:
     """Import ``spec`` into ``out/scene`` and load it; render or load its cached reference.
 
@@ -163,7 +104,8 @@ def scene_and_reference(spec: str, out: Path, o: SceneOptions, cache: Path | Non
     from pipeline.render.scenes import load_scene
     from pipeline.render.variant import init_mitsuba
 
-    mi = init_mitsuba(o.variant, source="--variant")
+    variant, depth = run.render.variant, o.depth(run.render)
+    mi = init_mitsuba(variant, source="--variant")
     xml, assets = prepare_scene(spec, Path(out) / "scene", o)
     if xml is None:  # the built-in Cornell box, with the same box filter as imported scenes
         d = mi.cornell_box()
@@ -175,12 +117,12 @@ def scene_and_reference(spec: str, out: Path, o: SceneOptions, cache: Path | Non
         scene = load_scene(str(xml))
         key_src = (xml, assets)
     w, h = (int(x) for x in scene.sensors()[0].film().size())
-    key = reference_key(key_src[0], key_src[1], (w, h), o.reference_spp, o.max_depth,
-                        o.variant, o.seed) + ("-" + spec if xml is None else "")
+    key = reference_key(key_src[0], key_src[1], (w, h), o.reference_spp, depth,
+                        variant, run.seed) + ("-" + spec if xml is None else "")
     t0 = time.perf_counter()
-    with tqdm(total=16, desc="reference", unit="round", disable=not o.progress) as bar:
+    with tqdm(total=16, desc="reference", unit="round", disable=not run.progress) as bar:
         ref_rounds, ref_spp_round, cached = reference_rounds(
-            mi, scene, o.reference_spp, o.max_depth, uint32_seed(o.seed, "reference"), cache, key,
+            mi, scene, o.reference_spp, depth, uint32_seed(run.seed, "reference"), cache, key,
             on_round=lambda k: bar.update(1))
         bar.update(16 - bar.n)
     ref = metrics.Rounds(ref_rounds)
@@ -192,21 +134,20 @@ def scene_and_reference(spec: str, out: Path, o: SceneOptions, cache: Path | Non
     return mi, scene, ref, ref_result
 
 
-def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) -> dict[str, Any]:
-    """Evaluate every method of ``o`` on scene ``spec``; write the report under ``out``."""
+def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Path | None
+                   ) -> dict[str, Any]:
+    """Evaluate every method of the settings ``o`` on scene ``spec``; write the report under
+    ``out``. The settings were validated by the schema (a manifest, or ``eval-scene``'s flags)."""
     from pipeline.eval import comparison, metrics, report
 
-    check_options(o)
     out = Path(out)
-    mi, scene, ref, ref_result = scene_and_reference(spec, out, o, cache)
+    mi, scene, ref, ref_result = scene_and_reference(spec, out, o, run, cache)
     ref_mean = ref.mean
     w, h = (int(x) for x in scene.sensors()[0].film().size())
+    seed, depth, progress = run.seed, o.depth(run.render), run.progress
 
-    pixel = _choose_pixel(mi, scene, o.seed)
-    ec = EvalContext(mi, scene, o.max_depth, o.seed, pixel, oracle_spl=o.oracle_spl,
-                     samples_depth=o.samples_depth, samples_spl=o.samples_spl,
-                     guide=GuideConfig(o.guide_target, o.guide_frame, o.alpha_max, o.alpha_z,
-                                       o.gate))
+    pixel = _choose_pixel(mi, scene, seed)
+    ec = EvalContext(mi, scene, depth, seed, pixel, o)
     ec.pt_variance, ec.ref_luminance = metrics.luminance_variance(
         ref.stacked(), ref_result.spp / ref.count)
     methods = [make_method(m) for m in o.methods]
@@ -214,7 +155,7 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
     budgets = sorted(float(b) for b in o.budgets)
     oracles = [m for m in methods if isinstance(m, Oracle)]
     with tqdm(total=len(oracles), desc="oracle GT (not timed)",
-              disable=not (o.progress and oracles)) as bar:
+              disable=not (progress and oracles)) as bar:
         for m in oracles:
             m.guide(ec)
             bar.update(1)
@@ -227,25 +168,25 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
         for r in range(o.repeats):
             for m in methods:
                 desc = f"{m.name} @ {budget:g}s" + (f" #{r + 1}" if o.repeats > 1 else "")
-                seed = uint32_seed(o.seed, "method", m.name, budget, *((r,) if r else ()))
-                with tqdm(desc=desc, unit="round", disable=not o.progress) as bar:
-                    run = m.run(ec, budget, seed, on_round=lambda k, spp: bar.update(1))
-                img = run.image
+                m_seed = uint32_seed(seed, "method", m.name, budget, *((r,) if r else ()))
+                with tqdm(desc=desc, unit="round", disable=not progress) as bar:
+                    done = m.run(ec, budget, m_seed, on_round=lambda k, spp: bar.update(1))
+                img = done.image
                 err = metrics.rmse(img, ref_mean)
                 runs[m.name].append(report.MethodResult(
-                    m.name, budget, run.time_s, run.spp, err,
+                    m.name, budget, done.time_s, done.spp, err,
                     metrics.rmse_trimmed(img, ref_mean),
                     # The reference's own noise adds about its rmse_estimate to every method's
                     # rMSE (E (x - ref)^2 = var x + var ref): without it, ratios are not
                     # squeezed to 1.
                     extra={"rmse_excess": max(err - ref_result.rmse_estimate, 0.0),
-                           "rounds": len(run.rounds), "spp_round": run.spp_round,
-                           "preprocess_s": run.preprocess_s, "repeat": r, **run.extra}))
+                           "rounds": len(done.rounds), "spp_round": done.spp_round,
+                           "preprocess_s": done.preprocess_s, "repeat": r, **done.extra}))
                 if last:
                     # Every repeat's rounds are independent draws of the same unbiased
                     # estimator: the test pools them (more samples see more of a heavy tail).
-                    test_rounds[m.name] += run.rounds
-                    test_spp[m.name] += run.spp_round * len(run.rounds)
+                    test_rounds[m.name] += done.rounds
+                    test_spp[m.name] += done.spp_round * len(done.rounds)
                     if r == 0:
                         finals[m.name] = img
                         sq = m.guide_square(ec)
@@ -257,7 +198,7 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
             res = _median_run(runs[m.name])
             res.extra["comparison"] = (
                 comparison.compare_to_baseline(
-                    errs, [x.rmse for x in base], seed=uint32_seed(o.seed, "boot"),
+                    errs, [x.rmse for x in base], seed=uint32_seed(seed, "boot"),
                     trimmed=([x.rmse_trimmed for x in runs[m.name]],
                              [x.rmse_trimmed for x in base]))
                 if base and m.name != report.BASELINE else comparison.summarize(errs))
@@ -277,10 +218,10 @@ def evaluate_scene(spec: str, out: Path, o: SceneOptions, cache: Path | None) ->
                                           spp=spp if fl else None)
                 for b, lum, fl in metrics.parse_unbiasedness_configs(TEST_VARIANTS)}
     rep = report.build_report(
-        spec, ref_result, results, tests, resolution=(w, h), max_depth=o.max_depth, pixel=pixel,
-        extra={"options": {"reference_spp": o.reference_spp, "seed": o.seed,
+        spec, ref_result, results, tests, resolution=(w, h), max_depth=depth, pixel=pixel,
+        extra={"options": {"reference_spp": o.reference_spp, "seed": seed,
                            "repeats": o.repeats,
-                           "variant": o.variant, "oracle_spl": o.oracle_spl,
+                           "variant": run.render.variant, "oracle_spl": o.oracle_spl,
                            "samples_depth": o.samples_depth, "samples_spl": o.samples_spl,
                            "guide": {"target": o.guide_target, "frame": o.guide_frame,
                                      "alpha_max": o.alpha_max, "alpha_z": o.alpha_z,
@@ -303,18 +244,6 @@ def _median_run(runs: list[Any]) -> Any:
                              "rmse_trimmed": r.rmse_trimmed, "spp": r.spp, "time_s": r.time_s}
                             for r in runs]
     return mid
-
-
-def parse_budgets(text: str) -> tuple[float, ...]:
-    try:
-        vals = tuple(float(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise InputError(f"--budgets = {text!r}: expected seconds like 10,30,60") from None
-    return vals
-
-
-def parse_methods(text: str) -> tuple[str, ...]:
-    return tuple(x.strip() for x in text.split(",") if x.strip())
 
 
 def summary_line(rep: dict[str, Any], names: Sequence[str] | None = None) -> str:

@@ -18,10 +18,9 @@ from typing import Any
 
 from pipeline.errors import InputError
 from pipeline.manifest import Manifest
+from pipeline.render.scenes import BUILTIN
 from pipeline.runner import Stage, StageOutputs, Task, TaskContext
 from pipeline.storage import atomic_write_json, atomic_write_text
-
-BUILTIN_SCENES = ("cornell-box",)
 
 
 def _task_id(name: str) -> str:
@@ -35,24 +34,30 @@ class EvalStage(Stage):
                      "pipeline.scenes")
     exclusive = True
 
+    def dependencies(self, manifest: Manifest) -> tuple[str, ...]:
+        """scenegen only when a test scene is one of its tasks (not a built-in or a file)."""
+        generated = any(e not in BUILTIN and not manifest.resolve_path(e).is_file()
+                        for e in manifest.eval.scenes)
+        return ("scenegen",) if generated else ()
+
     def section(self, manifest: Manifest) -> dict[str, Any]:
         return {"seed": manifest.seed, "variant": manifest.render.variant,
-                "max_depth": manifest.eval.max_depth or manifest.render.max_depth,
+                "max_depth": manifest.eval.depth(manifest.render),
                 "eval": manifest.eval.model_dump(mode="json")}
 
     def tasks(self, manifest: Manifest, upstream: Mapping[str, StageOutputs]) -> list[Task]:
-        scenes = upstream["scenegen"].tasks
+        scenes = upstream["scenegen"].tasks if "scenegen" in upstream else {}
         out = []
         for entry in manifest.eval.scenes:
             if entry in scenes:
                 out.append(Task(_task_id(entry), {"scene": entry}, {"scene": scenes[entry]}))
-            elif entry in BUILTIN_SCENES:
+            elif entry in BUILTIN:
                 out.append(Task(_task_id(entry), {"scene": entry}, {}))
             else:
                 path = manifest.resolve_path(entry)
                 if not path.is_file():
                     raise InputError(f"eval.scenes: {entry!r} is not a scenegen task of this "
-                                     f"run, a built-in ({', '.join(BUILTIN_SCENES)}) or a file")
+                                     f"run, a built-in ({', '.join(BUILTIN)}) or a file")
                 digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
                 out.append(Task(_task_id(path.parent.name if path.stem == "scene"
                                          else path.stem),
@@ -60,23 +65,13 @@ class EvalStage(Stage):
         return out
 
     def run_task(self, ctx: TaskContext) -> None:
-        from pipeline.eval.scene_eval import SceneOptions, evaluate_scene
+        from pipeline.eval.scene_eval import SceneRun, evaluate_scene
 
-        m, cfg = ctx.manifest, ctx.manifest.eval
         spec = (str(ctx.task.upstream["scene"] / "scene.xml") if "scene" in ctx.task.upstream
                 else ctx.task.inputs["scene"])
-        o = SceneOptions(width=cfg.width, max_depth=cfg.max_depth or m.render.max_depth,
-                         reference_spp=cfg.reference_spp, budgets=tuple(cfg.budgets),
-                         methods=tuple(cfg.methods), seed=ctx.seed32("eval"),
-                         variant=m.render.variant, oracle_spl=cfg.oracle_spl,
-                         samples_depth=cfg.samples_depth, samples_spl=cfg.samples_spl,
-                         alpha_max=cfg.alpha_max, alpha_z=cfg.alpha_z,
-                         guide_target=cfg.guide_target, guide_frame=cfg.guide_frame,
-                         gate=cfg.gate, test_block=cfg.test_block,
-                         test_floor=cfg.test_floor, repeats=cfg.repeats,
-                         progress=False)
+        run = SceneRun(ctx.seed32("eval"), ctx.manifest.render, progress=ctx.show_progress)
         cache = ctx.out_dir.parent / ".reference-cache"
-        evaluate_scene(spec, ctx.out_dir, o, cache)
+        evaluate_scene(spec, ctx.out_dir, ctx.manifest.eval, run, cache)
 
     def finalize(self, manifest: Manifest, outputs: StageOutputs) -> None:
         reports = {tid: json.loads((f / "report.json").read_text())

@@ -20,7 +20,8 @@ import numpy as np
 
 from pipeline.directions import blocks as B
 from pipeline.directions.square import square_to_local
-from pipeline.groundtruth.field import LUMINANCE, block_means, pixel_rays
+from pipeline.groundtruth.field import block_means, pixel_rays
+from pipeline.imaging import LUMINANCE
 from pipeline.render.tracer import IncidentRadianceTracer
 from pipeline.seeds import uint32_seed
 

@@ -95,6 +95,3 @@ def crop_features(mi: Any, scene: Any, x0: int, y0: int, size_x: int, size_y: in
                          for f in ("position", "normal", "depth", "valid", "albedo", "emitted")))
     return CropFeatures(layers, valid, centre)
 
-
-def g_channel_count() -> int:
-    return sum(len(c) for c in G_LAYERS.values())

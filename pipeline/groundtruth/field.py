@@ -19,10 +19,9 @@ from typing import Any
 import numpy as np
 
 from pipeline.directions.square import square_to_local
+from pipeline.imaging import LUMINANCE
 from pipeline.render.tracer import IncidentRadianceTracer
 from pipeline.seeds import uint32_seed
-
-LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
 
 @dataclass(frozen=True)

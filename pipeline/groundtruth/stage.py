@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.groundtruth.field import LUMINANCE
+from pipeline.imaging import LUMINANCE
 from pipeline.manifest import Manifest
 from pipeline.runner import Stage, StageOutputs, Task, TaskContext
 from pipeline.storage import atomic_write_json, atomic_write_text, write_exr

@@ -47,6 +47,9 @@ class RunnerConfig(Section):
         description="A worker process is replaced after this many tasks: Mitsuba's memory grows "
         "across scene loads.",
     )
+    device: Literal["cpu", "cuda"] = Field(
+        "cpu", description="The torch device of the training stages (--device overrides it); "
+        "cuda needs an NVIDIA GPU with a CUDA build of torch.")
 
 
 class HierarchyConfig(Section):
@@ -301,9 +304,12 @@ class EvalConfig(Section):
         "this run's scenegen stage), the built-in 'cornell-box', or a scene file (Mitsuba 3 XML, "
         "legacy 0.6 XML, USD) relative to the manifest.")
     width: int = Field(96, ge=4, le=4096, description="Evaluation image width (pixels); the "
-                       "height keeps the scene's aspect.")
+                       "height keeps the scene's aspect unless height is set.")
+    height: int | None = Field(None, ge=4, le=4096, description="Evaluation image height "
+                               "(None: from the width and the scene's aspect).")
     max_depth: int | None = Field(None, ge=2, le=64, description="Path depth of every method "
-                                  "and the reference (None: render.max_depth).")
+                                  "and the reference, Mitsuba's convention; at least 2, as a "
+                                  "guide needs a bounce (None: render.max_depth).")
     reference_spp: int = Field(4096, ge=16, description="Reference path tracing spp (16 "
                                "rounds), cached by scene, resolution, spp and depth.")
     budgets: list[float] = Field([10.0, 30.0, 60.0], min_length=1,
@@ -326,29 +332,40 @@ class EvalConfig(Section):
     gate: bool = Field(True, description="Render with path where the guide promises no gain "
                        "at its measured cost.")
     test_block: int = Field(8, ge=1, description="Pixel block side of the unbiasedness test.")
+    test_alpha: float = Field(0.01, gt=0, lt=1, description="The unbiasedness test's "
+                              "family-wise false-alarm rate.")
+    test_luminance: bool = Field(False, description="Test each block's luminance (one test a "
+                                 "block) rather than each channel.")
     test_floor: bool = Field(True, description="Floor each method's standard error in the "
                              "unbiasedness test at the reference's variance per sample at the "
                              "method's spp (heavy tails its own rounds missed).")
     repeats: int = Field(5, ge=1, le=100, description="Independent runs per method and budget; "
                          "the report gives their mean and median rMSE and each method's ratio "
                          "of means to pt with a paired bootstrap 90 % interval.")
+    allow_missing_textures: bool = Field(False, description="Legacy scenes: a missing texture "
+                                         "file becomes a uniform grey (with a warning) instead "
+                                         "of an error.")
+
+    def depth(self, render: RenderConfig) -> int:
+        """The path depth of the evaluation: ``max_depth``, else the render section's."""
+        return self.max_depth or render.max_depth
 
     @field_validator("budgets")
     @classmethod
     def _positive(cls, v: list[float]) -> list[float]:
-        if any(not (b > 0) for b in v):
+        if any(not (0 < b < float("inf")) for b in v):
             raise ValueError(f"budgets must be positive seconds, got {v}")
         return v
 
     @field_validator("methods")
     @classmethod
     def _known(cls, v: list[str]) -> list[str]:
-        from pipeline.eval.methods import METHODS, make_method
+        from pipeline.manifest.method_names import METHODS, parse_method_name
 
         bad = []
         for m in v:
             try:
-                make_method(m)
+                parse_method_name(m)
             except ValueError:
                 bad.append(m)
         if bad or len(set(v)) != len(v):

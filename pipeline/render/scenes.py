@@ -11,7 +11,10 @@ from typing import Any
 
 from pipeline.errors import InputError
 
-BUILTIN = ("cornell-box",)
+CORNELL_BOX = "cornell-box"
+"""Mitsuba's own Cornell box (``mi.cornell_box()``); the scenegen base scenes use other names."""
+BUILTIN = (CORNELL_BOX,)
+"""Every built-in scene name ``load_scene`` (and ``eval``) accepts besides a file."""
 
 
 def load_scene(spec: str, *, resolution: tuple[int, int] | None = None,
@@ -23,7 +26,7 @@ def load_scene(spec: str, *, resolution: tuple[int, int] | None = None,
     """
     import mitsuba as mi
 
-    if spec == "cornell-box":
+    if spec == CORNELL_BOX:
         d = mi.cornell_box()
         if resolution is not None:
             d["sensor"]["film"]["width"], d["sensor"]["film"]["height"] = resolution

@@ -2,24 +2,32 @@
 
 Layout under the run folder ``OUT`` (default ``runs/<manifest name>/``)::
 
-    OUT/<stage>/<task id>.<hash>/   one folder per finished task, renamed into place whole
-    OUT/<stage>/index.json          the stage's published outputs: task id -> folder
-    OUT/logs/<stage>.log            timings and failures (not outputs; never compared)
+    OUT/manifest.resolved.yaml            the manifest with every default filled in
+    OUT/<stage>/<task id>.<hash>/         one folder per finished task, renamed into place whole,
+                                          with ``task.json``: what its hash is made of
+    OUT/<stage>/.work/<task id>.<hash>/   a running task's working state (checkpoints); handed
+                                          back to the task on a rerun, removed once the task's
+                                          folder is in place
+    OUT/<stage>/index.json                the stage's published outputs: task id -> folder
+    OUT/logs/<stage>.log                  timings and failures (not outputs; never compared)
 
 A rerun skips every task whose folder exists, so rerunning a finished stage does no work, and a run
 killed at any moment (SIGKILL included) resumes to exactly the outputs of an uninterrupted run: task
-folders appear only by an atomic rename, tasks are deterministic, and the index is written last.
+folders appear only by an atomic rename, tasks are deterministic, and the index is written last. A
+long task resumes from the last checkpoint it kept in its work folder (``runner.checkpoint``).
 """
 
 from __future__ import annotations
 
 import abc
+import contextlib
 import fcntl
 import importlib
 import importlib.util
 import inspect
 import json
 import os
+import shutil
 import sys
 import time
 from collections.abc import Mapping
@@ -28,16 +36,25 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
+import yaml
 from tqdm import tqdm
 
 from pipeline.errors import InputError
 from pipeline.manifest.schema import Manifest
 from pipeline.runner.executor import Executor
-from pipeline.runner.task import Task, source_hash, task_hash
+from pipeline.runner.task import Task, package_versions, source_hash, task_hash, task_record
 from pipeline.seeds import task_rng, uint32_seed
-from pipeline.storage.atomic import atomic_directory, atomic_write_json, remove_stale_tmp
+from pipeline.storage.atomic import (
+    atomic_directory,
+    atomic_write_json,
+    atomic_write_text,
+    remove_stale_tmp,
+)
 
 INDEX = "index.json"
+TASK_RECORD = "task.json"
+WORK = ".work"
+RESOLVED_MANIFEST = "manifest.resolved.yaml"
 
 
 @dataclass(frozen=True)
@@ -51,6 +68,22 @@ class TaskContext:
     """The (temporary) folder to write outputs into; it is renamed into place on success."""
     threads: int | None = None
     """Dr.Jit threads this worker may use (cores / workers), or None for all."""
+    work_dir: Path | None = None
+    """Working state that survives a kill (checkpoints): the same folder on every rerun of this
+    task until its outputs are in place; then it is removed. Never part of the outputs."""
+    device: str = "cpu"
+    """The torch device the task computes on: "cpu" or "cuda" (manifest ``runner.device`` or
+    ``--device``)."""
+    show_progress: bool = False
+    """Whether ``progress`` bars are shown (the run's ``--no-progress`` turns them off)."""
+
+    def progress(self, total: int | None = None, desc: str = "", unit: str = "step",
+                 initial: int = 0) -> tqdm:
+        """A progress bar for steps or epochs inside the task (shown on stderr unless the run is
+        quiet); use it as a context manager and ``update`` it."""
+        return tqdm(total=total, desc=f"{self.task.id} {desc}".strip(), unit=unit,
+                    initial=initial, disable=not self.show_progress, file=sys.stderr,
+                    leave=False, dynamic_ncols=True)
 
     def rng(self, *sub: object) -> np.random.Generator:
         """A generator derived from (manifest seed, stage, task id, *sub)."""
@@ -87,8 +120,12 @@ class Stage(abc.ABC):
 
     name: ClassVar[str]
     depends_on: ClassVar[tuple[str, ...]] = ()
+    """The stages this one may read; ``dependencies`` says which a given manifest needs."""
     code_version: ClassVar[str | None] = None
     """Bump to invalidate outputs; None: a hash of the stage's source (see ``version``)."""
+    code_modules: ClassVar[tuple[str, ...]] = ()
+    """The modules or packages of the stage whose code decides its outputs (e.g. a network and
+    its training loop, not its report); empty: the whole stage package."""
     code_packages: ClassVar[tuple[str, ...]] = ()
     """Shared packages whose source also decides the outputs (e.g. ``"pipeline.scenes"``)."""
     exclusive: ClassVar[bool] = False
@@ -96,17 +133,22 @@ class Stage(abc.ABC):
 
     @classmethod
     def version(cls) -> str:
-        """``code_version``, or a hash of every .py file under the stage's folder and under
-        ``code_packages``: editing any code the outputs come from makes new task folders."""
+        """``code_version``, or a hash of the code of ``code_modules`` (default: the stage's
+        folder) and ``code_packages``. Editing code the outputs come from makes new task
+        folders; editing a comment or a docstring does not (``source_hash`` hashes the syntax)."""
         if cls.code_version is not None:
             return cls.code_version
-        folders = [Path(inspect.getfile(cls)).parent]
-        for name in cls.code_packages:
-            spec = importlib.util.find_spec(name)
-            if spec is None or spec.origin is None:
-                raise ValueError(f"stage {cls.name}: no package {name!r}")
-            folders.append(Path(spec.origin).parent)
-        return source_hash([f for d in folders for f in d.rglob("*.py")])
+        files: list[Path] = []
+        if not cls.code_modules:
+            files += Path(inspect.getfile(cls)).parent.rglob("*.py")
+        for name in (*cls.code_modules, *cls.code_packages):
+            files += _module_files(name, cls.name)
+        return source_hash(sorted(set(files)))
+
+    def dependencies(self, manifest: Manifest) -> tuple[str, ...]:
+        """The upstream stages this manifest needs (default: all of ``depends_on``); e.g. an
+        eval of baselines on scene files needs neither scenegen nor the networks."""
+        return self.depends_on
 
     def section(self, manifest: Manifest) -> dict[str, Any]:
         """The manifest values this stage's outputs depend on (part of every task hash)."""
@@ -131,6 +173,17 @@ class Stage(abc.ABC):
         Optional: the default writes nothing."""
 
 
+def _module_files(name: str, stage: str) -> list[Path]:
+    """The .py files of a module (its file) or of a package (every file under it)."""
+    spec = importlib.util.find_spec(name)
+    if spec is None or spec.origin is None:
+        raise ValueError(f"stage {stage}: no module or package {name!r}")
+    origin = Path(spec.origin)
+    if spec.submodule_search_locations:
+        return list(origin.parent.rglob("*.py"))
+    return [origin]
+
+
 def stage_ref(stage: Stage | type[Stage]) -> str:
     cls = stage if isinstance(stage, type) else type(stage)
     return f"{cls.__module__}:{cls.__qualname__}"
@@ -153,16 +206,60 @@ class TaskCall:
     task: Task
     final_dir: Path
     threads: int | None
+    record: dict[str, Any]
+    """The task's ``task.json``: what its folder's hash is made of."""
+    device: str = "cpu"
+    progress: bool = False
+
+
+def work_dir_of(final_dir: Path) -> Path:
+    """Where the task that makes ``final_dir`` keeps its working state."""
+    return final_dir.parent / WORK / final_dir.name
 
 
 def execute_task(call: TaskCall) -> str:
-    """Run one task in a worker; its folder appears whole or not at all."""
+    """Run one task in a worker; its folder appears whole or not at all. Its work folder is
+    created (or found, after a kill) first and removed only once the folder is in place."""
     stage = load_stage(call.stage_ref)
-    if call.final_dir.is_dir():  # finished meanwhile by someone else
-        return call.final_dir.name
-    with atomic_directory(call.final_dir) as tmp:
-        stage.run_task(TaskContext(call.manifest, stage.name, call.task, tmp, call.threads))
+    work = work_dir_of(call.final_dir)
+    if not call.final_dir.is_dir():  # else finished meanwhile by someone else
+        work.mkdir(parents=True, exist_ok=True)
+        try:
+            with atomic_directory(call.final_dir) as tmp:
+                stage.run_task(TaskContext(call.manifest, stage.name, call.task, tmp,
+                                           call.threads, work, call.device, call.progress))
+                atomic_write_json(tmp / TASK_RECORD, call.record)
+        finally:  # a failed task keeps the state it saved, but leaves no empty folders
+            _remove_empty(work)
+    shutil.rmtree(work, ignore_errors=True)
+    _remove_empty(work.parent)
     return call.final_dir.name
+
+
+def _remove_empty(folder: Path) -> None:
+    """Remove ``folder`` if it is empty, then ``.work`` above it if that is empty too."""
+    with contextlib.suppress(OSError):
+        folder.rmdir()
+        if folder.parent.name == WORK:
+            folder.parent.rmdir()
+
+
+def write_resolved_manifest(out_root: Path, manifest: Manifest) -> Path:
+    """Write the manifest with every default filled in to ``OUT/manifest.resolved.yaml``."""
+    path = Path(out_root) / RESOLVED_MANIFEST
+    atomic_write_text(path, yaml.safe_dump(manifest.model_dump(mode="json"), sort_keys=False))
+    return path
+
+
+def _remove_stale_work(stage_dir: Path, current: set[str]) -> None:
+    """Drop work folders of tasks that finished (killed between the rename and the removal) or
+    that no longer exist under this code and manifest (their state cannot be resumed)."""
+    work = stage_dir / WORK
+    if not work.is_dir():
+        return
+    for p in work.iterdir():
+        if p.name not in current or (stage_dir / p.name).is_dir():
+            shutil.rmtree(p, ignore_errors=True)
 
 
 @dataclass
@@ -218,9 +315,11 @@ def run_stage(
     progress: bool = True,
     threads: int | None = None,
     limit: int | None = None,
+    device: str | None = None,
 ) -> StageReport:
     """Run every missing task of ``stage`` (only the first ``limit`` tasks if given: a probe of
-    the cost of a big run); publish the index of the tasks that are done."""
+    the cost of a big run); publish the index of the tasks that are done. ``device`` overrides
+    the manifest's ``runner.device``."""
     t0 = time.perf_counter()
     out_root = Path(out_root)
     stage_dir = out_root / stage.name
@@ -228,18 +327,24 @@ def run_stage(
     with _StageLock(out_root, stage.name):
         stage_dir.mkdir(parents=True, exist_ok=True)
         remove_stale_tmp(stage_dir)
-        upstream = {dep: StageOutputs.load(out_root, dep) for dep in stage.depends_on}
+        upstream = {dep: StageOutputs.load(out_root, dep)
+                    for dep in stage.dependencies(manifest)}
         tasks = stage.tasks(manifest, upstream)
-        if limit is not None:
-            tasks = tasks[:limit]
         ids = [t.id for t in tasks]
         if len(set(ids)) != len(ids):
             raise ValueError(f"stage {stage.name}: duplicate task ids")
-        version, section = stage.version(), stage.section(manifest)
-        folders = {t.id: f"{t.id}.{task_hash(stage.name, version, t, section)}" for t in tasks}
+        version, section, packages = stage.version(), stage.section(manifest), package_versions()
+        records = {t.id: task_record(stage.name, version, t, section, packages) for t in tasks}
+        folders = {t.id: f"{t.id}.{task_hash(records[t.id])}" for t in tasks}
+        _remove_stale_work(stage_dir, set(folders.values()))
+        if limit is not None:
+            tasks = tasks[:limit]
+            ids = ids[:limit]
         todo = [t for t in tasks if not (stage_dir / folders[t.id]).is_dir()]
         report.total, report.skipped = len(tasks), len(tasks) - len(todo)
-        calls = [TaskCall(stage_ref(stage), manifest, t, stage_dir / folders[t.id], threads)
+        dev = device or manifest.runner.device
+        calls = [TaskCall(stage_ref(stage), manifest, t, stage_dir / folders[t.id], threads,
+                          records[t.id], dev, progress and executor.workers <= 1)
                  for t in todo]
         bar = tqdm(total=len(tasks), initial=report.skipped, desc=stage.name, unit="task",
                    disable=not progress or not tasks, file=sys.stderr, dynamic_ncols=True)

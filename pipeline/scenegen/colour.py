@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.imaging import LUMINANCE
+
 _XYZ_TO_SRGB = np.array([[3.2404542, -1.5371385, -0.4985314],
                          [-0.9692660, 1.8760108, 0.0415560],
                          [0.0556434, -0.2040259, 1.0572252]])
@@ -35,6 +37,6 @@ def blackbody_rgb(kelvin: float) -> tuple[float, float, float]:
     xyz = (cie_xyz(lam) * planck[:, None]).sum(0)
     xyz /= xyz[1]
     rgb = np.maximum(_XYZ_TO_SRGB @ xyz, 0.0)
-    lum = rgb @ np.array([0.2126, 0.7152, 0.0722])
+    lum = rgb @ LUMINANCE
     r, g, b = rgb / lum
     return float(r), float(g), float(b)

@@ -1,4 +1,4 @@
-"""Previews and the degenerate-variant checks of scenegen.
+"""The degenerate-variant checks of scenegen (the preview itself is ``pipeline.render.preview``).
 
 A variant is rejected (and redrawn) when it has no emitter, when its camera sits inside geometry
 (most camera rays hit back faces), or when the path tracer sees a black or non-finite image at
@@ -57,13 +57,6 @@ def back_face_fraction(mi: Any, scene: Any) -> float:
     return float(np.asarray(back).sum() / valid.sum())
 
 
-def render_preview(mi: Any, scene: Any, spp: int, max_depth: int, seed: int) -> np.ndarray:
-    """A path-traced preview (H, W, 3) float32."""
-    integrator = mi.load_dict({"type": "path", "max_depth": int(max_depth)})
-    return np.asarray(mi.render(scene, integrator=integrator, spp=int(spp), seed=int(seed)),
-                      dtype=np.float32)[..., :3]
-
-
 def degenerate_reason(mi: Any, desc: SceneDesc, scene: Any, image: np.ndarray | None,
                       black_threshold: float) -> str | None:
     """Why a variant is unusable, or None."""
@@ -79,14 +72,3 @@ def degenerate_reason(mi: Any, desc: SceneDesc, scene: Any, image: np.ndarray | 
         if mean <= black_threshold:
             return f"black to the path tracer (mean {mean:.3g} <= {black_threshold:g})"
     return None
-
-
-def tonemap(image: np.ndarray) -> np.ndarray:
-    """8-bit sRGB with automatic exposure (mean luminance to 0.18), for looking at."""
-    from pipeline.scenegen.textures import linear_to_srgb
-
-    lum = image @ np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
-    mean = float(np.mean(lum[np.isfinite(lum)])) if np.isfinite(lum).any() else 0.0
-    k = 0.18 / mean if mean > 0 else 1.0
-    x = np.nan_to_num(image * k, nan=0.0, posinf=1.0)
-    return np.round(linear_to_srgb(x / (1.0 + x) * 1.6) * 255).astype(np.uint8)

@@ -86,13 +86,10 @@ class ScenegenStage(Stage):
         return scene, f"imported from {path.name} ({fmt})", warnings
 
     def run_task(self, ctx: TaskContext) -> None:
+        from pipeline.imaging import auto_exposure, tonemap
+        from pipeline.render.preview import render_preview
         from pipeline.render.variant import init_mitsuba
-        from pipeline.scenegen.preview import (
-            degenerate_reason,
-            measure_frame,
-            render_preview,
-            tonemap,
-        )
+        from pipeline.scenegen.preview import degenerate_reason, measure_frame
         from pipeline.scenegen.randomize import randomize
         from pipeline.scenes.usd import write_usd
         from pipeline.storage.images import write_image
@@ -134,7 +131,7 @@ class ScenegenStage(Stage):
             _remove_unused_textures(scene, out)
         write_usd(scene, out / "scene.usda")
         write_exr(out / "preview.exr", {"preview": image})
-        write_image(out / "preview.png", tonemap(image))
+        write_image(out / "preview.png", tonemap(image, auto_exposure(image)))
         atomic_write_json(out / "meta.json", {
             "task": ctx.task.id, "base": ctx.task.inputs["base"], "name": ctx.task.inputs["name"],
             "description": description, "variant": variant, "seed": ctx.manifest.seed,

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.imaging import linear_to_srgb
+
 Pattern = Callable[[np.random.Generator, int], np.ndarray]
 
 
@@ -91,11 +93,6 @@ def wood(rng: np.random.Generator, size: int) -> np.ndarray:
 PATTERNS: dict[str, Pattern] = {
     "checker": checker, "stripes": stripes, "bricks": bricks, "noise": noise, "wood": wood,
 }
-
-
-def linear_to_srgb(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
 
 
 def write_texture(path: str | Path, rgb: np.ndarray) -> None:

@@ -8,8 +8,9 @@ from pipeline.errors import EXIT_OK
 
 
 def run_import(args: argparse.Namespace) -> int:
+    from pipeline.imaging import auto_exposure, tonemap
+    from pipeline.render.preview import render_preview
     from pipeline.render.variant import init_mitsuba
-    from pipeline.scenegen.preview import render_preview, tonemap
     from pipeline.scenes.importer import import_scene
     from pipeline.storage.images import write_image
 
@@ -33,7 +34,7 @@ def run_import(args: argparse.Namespace) -> int:
         finally:
             staged.unlink(missing_ok=True)
         image = render_preview(mi, scene, args.preview_spp, 8, 0)
-        write_image(args.out / "preview.png", tonemap(image))
+        write_image(args.out / "preview.png", tonemap(image, auto_exposure(image)))
         print(f"  preview: {args.out / 'preview.png'} ({pw} x {ph}, {args.preview_spp} spp, "
               f"mean {float(image.mean()):.4g})")
     print(f"{len(result.warnings)} warning(s); details in {args.out / 'import.json'}")

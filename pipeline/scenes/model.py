@@ -52,10 +52,6 @@ class Transform:
     def identity(cls) -> Transform:
         return cls(np.eye(4))
 
-    def apply_point(self, p: np.ndarray) -> np.ndarray:
-        p = np.asarray(p, dtype=np.float64)
-        return p @ self.matrix[:3, :3].T + self.matrix[:3, 3]
-
 
 @dataclass
 class Ref:

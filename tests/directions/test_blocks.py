@@ -24,16 +24,13 @@ def test_children_partition_parent():
         pd, piu, piv = B.parent(cd, ciu, civ)
         assert (pd == d).all() and (piu == iu[:, None]).all() and (piv == iv[:, None]).all()
         assert B.contains(d, iu[:, None], iv[:, None], cd, ciu, civ).all()
-        assert (B.child_slot(ciu, civ) == np.arange(16)).all()
         pu0, pu1, pv0, pv1 = B.block_bounds(d, iu, iv)
         cu0, cu1, cv0, cv1 = B.block_bounds(cd, ciu, civ)
         assert (cu0.min(1) == pu0).all() and (cu1.max(1) == pu1).all()
         assert (cv0.min(1) == pv0).all() and (cv1.max(1) == pv1).all()
 
 
-def test_block_of_and_contains():
-    iu, iv = B.block_of(np.array([0.0, 0.5, 1.0, 0.999999]), np.array([0.0, 0.26, 1.0, 0.0]), 1)
-    assert iu.tolist() == [0, 2, 3, 3] and iv.tolist() == [0, 1, 3, 0]
+def test_contains():
     assert not B.contains(2, 0, 0, 1, 0, 0)  # a parent is not inside its child
     assert B.contains(1, 0, 0, 1, 0, 0)
 

@@ -5,12 +5,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
 from pipeline.directions.square import (
     ONE_MINUS_EPS,
     local_to_square,
-    pdf_square_to_solid_angle,
     square_to_local,
 )
 
@@ -71,11 +69,6 @@ def test_edges():
     # Below the horizon is flagged invalid, the horizon itself too.
     _, _, ok = local_to_square(np.array([0.0, 1.0]), np.array([0.0, 0.0]), np.array([-1.0, 0.0]))
     assert not ok.any()
-
-
-def test_solid_angle_pdf_conversion():
-    assert pdf_square_to_solid_angle(1.0, 1.0) == pytest.approx(1 / math.pi)
-    assert pdf_square_to_solid_angle(np.array([2.0]), np.array([-0.5]))[0] == 0.0
 
 
 def test_drjit_matches_numpy(mi):

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from pipeline.eval.methods import METHODS
+from pipeline.manifest.method_names import METHODS
 
 
 def _cli(repo_root, *args):
@@ -81,4 +81,33 @@ def test_eval_scene_bad_input_is_one_line_and_exit_2(repo_root, tmp_path, extra,
     assert r.returncode == 2, (r.stdout, r.stderr)
     lines = [x for x in r.stderr.splitlines() if x.strip()]
     assert len(lines) == 1 and lines[0].startswith("error:") and words in lines[0], r.stderr
+    assert not (tmp_path / "o" / "report.json").exists()
+
+
+_NAN_EMITTER = """<scene version="3.0.0">
+    <sensor type="perspective">
+        <float name="fov" value="40"/>
+        <transform name="to_world"><lookat origin="0, 0, 4" target="0, 0, 0" up="0, 1, 0"/>
+        </transform>
+        <film type="hdrfilm"><integer name="width" value="16"/><integer name="height" value="16"/>
+        </film>
+    </sensor>
+    <shape type="rectangle">
+        <emitter type="area"><rgb name="radiance" value="nan, 1, 1"/></emitter>
+    </shape>
+</scene>
+"""
+
+
+def test_eval_scene_checks_the_scene_before_rendering(repo_root, tmp_path):
+    scene, cache = tmp_path / "nan.xml", tmp_path / "cache"
+    scene.write_text(_NAN_EMITTER)
+    r = _cli(repo_root, "eval-scene", "--scene", str(scene), "--out", str(tmp_path / "o"),
+             "--budgets", "1", "--methods", "pt", "--reference-spp", "16", "--repeats", "2",
+             "--width", "16", "--cache", str(cache))
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = [x for x in r.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:"), r.stderr
+    assert str(scene) in lines[0] and "radiance" in lines[0] and "nan" in lines[0], r.stderr
+    assert not cache.exists() or not any(cache.rglob("*"))  # no reference was rendered
     assert not (tmp_path / "o" / "report.json").exists()

@@ -12,43 +12,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.render.cornell import cornell
+
 RES, DEPTH, ROUNDS, SPP = 16, 5, 8, 512
 
 
 @pytest.fixture(scope="module")
 def guided(mi):
-    from pipeline.eval import guided
+    from pipeline.render.guided import integrator
 
-    guided.register()
-    return guided
-
-
-def cornell(mi, kind: str, res: int = RES):
-    d = mi.cornell_box()
-    d["sensor"]["film"].update({"width": res, "height": res, "rfilter": {"type": "box"}})
-    if kind == "glossy":
-        d["floor"]["bsdf"] = {"type": "roughconductor", "material": "Au", "alpha": 0.15}
-        d["small-box"]["bsdf"] = {"type": "roughplastic", "alpha": 0.1}
-    elif kind == "textured":
-        d["floor"]["bsdf"] = {"type": "diffuse", "reflectance": {
-            "type": "checkerboard", "color0": 0.05, "color1": 0.9,
-            "to_uv": mi.ScalarTransform4f().scale([8, 8, 1])}}
-        d["back"]["bsdf"] = {"type": "diffuse", "reflectance": {
-            "type": "checkerboard", "color0": {"type": "rgb", "value": [0.8, 0.1, 0.1]},
-            "color1": {"type": "rgb", "value": [0.1, 0.1, 0.8]},
-            "to_uv": mi.ScalarTransform4f().scale([5, 5, 1])}}
-    elif kind == "mirror":
-        d["back"]["bsdf"] = {"type": "conductor"}
-        d["small-box"]["bsdf"] = {"type": "plastic"}
-        d["large-box"]["bsdf"] = {"type": "dielectric"}
-    elif kind == "biglight":  # guide and NEE compete for the light: MIS errors show most
-        t = mi.ScalarTransform4f()
-        d["light"]["to_world"] = (t.translate([0, 0.99, 0]) @ t.rotate([1, 0, 0], 90)
-                                  @ t.scale([0.8, 0.8, 1]))
-        d["light"]["emitter"]["radiance"]["value"] = [2.0, 1.5, 1.0]
-    elif kind == "polished":  # a near-specular floor: guiding it cannot beat its BSDF
-        d["floor"]["bsdf"] = {"type": "roughconductor", "material": "Al", "alpha": 0.02}
-    return mi.load_dict(d)
+    integrator.register()
+    return integrator
 
 
 def rounds(mi, scene, integrator, seed0: int, k: int = ROUNDS, spp: int = SPP):
@@ -59,7 +33,7 @@ def rounds(mi, scene, integrator, seed0: int, k: int = ROUNDS, spp: int = SPP):
 
 
 def pixel_integrator(mi, guide, alpha=None, vertex=False):
-    from pipeline.eval.guided import PixelGuide
+    from pipeline.render.guided.pixel import PixelGuide
 
     integrator = mi.load_dict({"type": "guided", "max_depth": DEPTH})
     a = guide.alpha if alpha is None else np.where(guide.valid, alpha, 0.0)
@@ -72,9 +46,10 @@ def sdtree_integrator(mi, scene, passes: int = 4, all_vertices: bool = True,
                       learn_alpha: bool = True, guide_depth: int = 3):
     """The sdtree method's integrator after ``passes`` training passes: learned alpha (few
     records suffice here) and ``guide_depth`` as the method's defaults, or Mueller's fixed 0.5."""
-    from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr
-    from pipeline.eval.sdtree.method import SDTreeDirectionGuide, training_pass
-    from pipeline.eval.sdtree.tree import SDTree
+    from pipeline.eval.sdtree.method import training_pass
+    from pipeline.render.guided.sdtree.direction_guide import SDTreeDirectionGuide
+    from pipeline.render.guided.sdtree.guide_dr import SDTreeGuideDr
+    from pipeline.render.guided.sdtree.tree import SDTree
 
     integrator = mi.load_dict({"type": "guided", "max_depth": DEPTH})
     integrator.guide_depth = guide_depth
@@ -175,8 +150,10 @@ def test_the_gate_sends_a_guide_that_cannot_help_to_path(mi, guided):
     within a factor; a guide predicted to add variance goes to path unbuilt."""
     from dataclasses import replace
 
-    from pipeline.eval.methods import EvalContext, gate, guided_integrator
+    from pipeline.eval.context import EvalContext
+    from pipeline.eval.methods import gate
     from pipeline.eval.metrics import luminance_variance
+    from pipeline.render.guided.integrator import guided_integrator
 
     scene = cornell(mi, "diffuse", 16)
     ec = EvalContext(mi, scene, DEPTH, 3, (8, 8))
@@ -185,7 +162,7 @@ def test_the_gate_sends_a_guide_that_cannot_help_to_path(mi, guided):
 
     def build():
         built.append(1)
-        return guided_integrator(ec, guide)
+        return guided_integrator(ec.max_depth, guide.pixel_guide())
 
     off = replace(guide, alpha=np.zeros_like(guide.alpha))
     integ, why, prior = gate(ec, off, build)
@@ -215,7 +192,7 @@ def test_choose_alpha_on_synthetic_integrands():
     q = np.full((3, s), 1.0)
     p_bsdf = np.full((3, s), 1.0)
     peak = rng.random(s) < 0.05
-    p_guide = np.where(peak, 19.0, 0.0)[None].repeat(3, 0) + 0.0
+    p_guide = np.where(peak, 19.0, 0.0)[None].repeat(3, 0)
     g = np.stack([np.where(peak, 1.0, 0.0),  # all of it where the guide is: guide
                   np.ones(s),  # follows the BSDF: no guide
                   np.zeros(s)])  # nothing: no guide

@@ -208,18 +208,19 @@ def test_the_reference_floor_catches_a_missed_heavy_tail():
 
 def test_unbiasedness_result_format_and_edge_cases():
     rng = np.random.default_rng(7)
-    image = rng.uniform(0, 1, size=(4, 20, 20, 3))
-    image[:, :8, :8] = 0.0  # one black block in every round of both: skipped
-    result = unbiasedness_test(Rounds(image), Rounds(image + 0.0), block=8, alpha=0.01)
+    image, other = rng.uniform(0, 1, size=(2, 4, 20, 20, 3))  # two unbiased estimates
+    image[:, :8, :8] = other[:, :8, :8] = 0.0  # one black block in every round of both: skipped
+    result = unbiasedness_test(Rounds(image), Rounds(other), block=8, alpha=0.01)
     assert set(result) == {"test", "block", "channels", "reference_floor", "blocks", "skipped",
                            "nonfinite", "rounds", "min_p", "max_abs_t", "level",
                            "false_alarm_rate", "passed"}
     assert result["channels"] == "rgb" and result["reference_floor"] is False
-    lum = unbiasedness_test(Rounds(image), Rounds(image + 0.0), block=8, luminance=True)
+    lum = unbiasedness_test(Rounds(image), Rounds(other), block=8, luminance=True)
     assert lum["channels"] == "luminance" and lum["blocks"] == 9 - 1  # one test a block
     assert result["test"] == "welch-t over pixel blocks"
     assert result["skipped"] == 3 and result["blocks"] == 9 * 3 - 3
-    assert result["rounds"] == [4, 4] and result["passed"] and result["min_p"] == 1.0
+    assert result["rounds"] == [4, 4] and result["passed"] and 0.0 < result["min_p"] < 1.0
+    assert 0.0 < result["max_abs_t"] < np.inf
     assert result["level"] == pytest.approx(1 - 0.99 ** (1 / 24))
     assert result["false_alarm_rate"] == 0.01
     json.dumps(result, allow_nan=False)

@@ -12,11 +12,9 @@ from pipeline.eval.metrics import Rounds, rmse, rmse_estimate, rmse_trimmed, unb
 from pipeline.eval.report import (
     ENTRY_KEYS,
     GUIDE_PX,
-    NONFINITE_RGB,
     MethodResult,
     ReferenceResult,
     build_report,
-    tonemap,
     write_report,
 )
 from pipeline.storage.exr import read_layer
@@ -150,13 +148,3 @@ def test_write_report_checks_before_writing(case, tmp_path):
     with pytest.raises(ValueError, match="negative or non-finite"):
         write_report(tmp_path, report, images, reference, {"ours": -np.ones((4, 4))}, PIXEL)
     assert list(tmp_path.iterdir()) == []
-
-
-def test_tonemap():
-    x = np.array([[[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [np.nan, 0.0, 0.0], [-1.0, 1e6, 0.0]]])
-    out = tonemap(x)
-    assert out.dtype == np.uint8 and out.shape == (1, 4, 3)
-    assert tuple(out[0, 0]) == (0, 0, 0)
-    assert tuple(out[0, 1]) == (188, 188, 188)  # 1 / (1 + 1) = 0.5 -> sRGB 0.735
-    assert tuple(out[0, 2]) == NONFINITE_RGB
-    assert tuple(out[0, 3]) == (0, 255, 0)

@@ -4,7 +4,7 @@ A tiny 1e5-radiance light (the SPPM "box" kind of scene), a near-black scene, gr
 mirror at the first hit, and a scene with background-only and emitter-only pixels. Each is
 rendered by ``pt`` (the reference rounds) and by the oracle-d3 and SD-tree guides, in rounds;
 every image must be finite, pass the report's unbiasedness test and have a finite rMSE against
-the reference. (Depth-5 leaves with pdf values near 1e6 are in ``test_guided.py``.)
+the reference. (Depth-5 leaves with pdf values near 1e6 are in ``tests/render/test_guided.py``.)
 """
 
 from __future__ import annotations
@@ -61,12 +61,12 @@ def _open(mi):
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["tiny-light", "near-black", "grazing", "mirror-first", "open"])
 def test_stiff_scene(mi, kind):
-    from pipeline.eval import guided
     from pipeline.eval.metrics import rmse, unbiasedness_test
     from pipeline.eval.pilot import pilot_guides
     from pipeline.render.firsthit import first_hits
+    from pipeline.render.guided.integrator import register
 
-    guided.register()
+    register()
     scene = _open(mi) if kind == "open" else _box(mi, kind)
     if kind == "open":  # the scene has the pixels it is meant to have
         ys, xs = np.mgrid[0:RES, 0:RES]

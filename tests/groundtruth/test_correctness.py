@@ -10,7 +10,7 @@ from pipeline.directions.frames import to_world
 from pipeline.directions.square import square_to_local
 from pipeline.groundtruth.buffers import choose_parents, trace_buffer
 from pipeline.groundtruth.encoding import decode, encode, pixel_scale
-from pipeline.groundtruth.features import crop_features, g_channel_count
+from pipeline.groundtruth.features import G_LAYERS, crop_features
 from pipeline.groundtruth.field import LUMINANCE, block_means, irradiance, trace_fields
 from pipeline.render.tracer import IncidentRadianceTracer
 from tests.stats import sidak, two_sided_p
@@ -157,7 +157,7 @@ def test_features_follow_mirror_chains(mi):
     assert sum(a.shape[-1] if a.ndim == 3 else 1 for k, a in f.layers.items()
                if k in ("normal", "normal_var", "normal_dx", "normal_dy", "position",
                         "position_var", "position_dx", "position_dy", "depth", "depth_var",
-                        "depth_grad")) == g_channel_count() == 24
+                        "depth_grad")) == sum(len(c) for c in G_LAYERS.values()) == 24
     # With no chain allowed, the mirror pixels have no vertex.
     f0 = crop_features(mi, scene, 0, 0, 8, 8, 2, np.random.default_rng(0), 1, 0)
     assert not f0.valid.any()

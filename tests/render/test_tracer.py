@@ -75,17 +75,13 @@ def test_first_bounce_estimate_matches_mitsuba_path_tracer(mi):
     D - 1 equal Mitsuba's `path` renders at depth D, block by block, on the Cornell box."""
     import drjit as dr
 
-    from pipeline.render.camera import primary_hits
-    from pipeline.render.scenes import load_scene
-
     depth, res, spp = 5, 32, 256
     d = mi.cornell_box()
     d["sensor"]["film"].update({"width": res, "height": res, "rfilter": {"type": "box"}})
     scene = mi.load_dict(d)
-    assert load_scene("cornell-box") is not None
 
-    hits = primary_hits(scene, spp=spp, seed=5)
-    # Albedo and emission at the hits (all Cornell box surfaces are diffuse).
+    # Camera rays through uniform points of each pixel (as the box-filtered render), their hits,
+    # normals facing the camera, albedo and emission (all Cornell box surfaces are diffuse).
     sensor = scene.sensors()[0]
     n_rays = res * res * spp
     sampler = mi.load_dict({"type": "independent"})
@@ -94,26 +90,29 @@ def test_first_bounce_estimate_matches_mitsuba_path_tracer(mi):
     pos = mi.Vector2f(mi.Float(idx % res), mi.Float(idx // res))
     ray, _ = sensor.sample_ray(0.0, 0.5, (pos + sampler.next_2d()) / res, mi.Point2f(0.5))
     si = scene.ray_intersect(ray)
+    nrm = dr.select(dr.dot(si.sh_frame.n, ray.d) > 0, -si.sh_frame.n, si.sh_frame.n)
     albedo = si.bsdf().eval_diffuse_reflectance(si)
     emitted = dr.select(si.is_valid(), si.emitter(scene).eval(si), 0.0)
-    dr.eval(albedo, emitted)
-    albedo = np.stack([np.asarray(albedo[k]) for k in range(3)], -1)
-    emitted = np.stack([np.asarray(emitted[k]) for k in range(3)], -1)
-    assert np.allclose(np.stack([np.asarray(si.p[k]) for k in range(3)], -1)[hits.valid],
-                       hits.points[hits.valid], atol=1e-5)  # the same camera rays
+    dr.eval(si.p, nrm, albedo, emitted)
+
+    def np3(v):
+        return np.stack([np.asarray(v[k]) for k in range(3)], -1)
+
+    albedo, emitted = np3(albedo), np3(emitted)
+    points, normals = np3(si.p).astype(np.float32), np3(nrm).astype(np.float32)
+    v = np.asarray(si.is_valid()).astype(bool)
 
     rng = np.random.default_rng(6)
     w = to_world(np.stack(square_to_local(rng.random(n_rays), rng.random(n_rays)), -1),
-                 hits.normals.astype(np.float64))
+                 normals.astype(np.float64))
     li = np.zeros((n_rays, 3), np.float32)
-    v = hits.valid
     li[v] = IncidentRadianceTracer(scene, max_depth=depth - 1).trace(
-        hits.points[v], hits.normals[v], w[v], seed=7)
+        points[v], normals[v], w[v], seed=7)
     ours = np.where(v[:, None], emitted + albedo * li, 0.0)  # (pixels * spp, 3)
 
     block = 16
     nb = res // block
-    pix = hits.pixel
+    pix = np.asarray(idx).astype(np.int64)
     by, bx = (pix // res) // block, (pix % res) // block
     bidx = by * nb + bx
     ours_mean = np.stack([np.bincount(bidx, ours[:, c], nb * nb) for c in range(3)], -1)

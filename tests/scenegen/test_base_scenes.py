@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from pipeline.errors import InputError
-from pipeline.scenegen.base import BASE_SCENES, TAGS, BaseScene, build_base_scene
+from pipeline.scenegen.base import BASE_SCENES, TAGS, build_base_scene
 from pipeline.scenes.mitsuba_xml import to_xml_string, write_xml
 
 KEBAB = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*$")
@@ -32,14 +32,12 @@ def test_registry_names_descriptions_tags():
     assert len(BASE_SCENES) >= 20
     assert len({s.name for s in BASE_SCENES.values()}) == len(BASE_SCENES)
     for key, scene in BASE_SCENES.items():
-        assert isinstance(scene, BaseScene)
         assert key == scene.name
         assert KEBAB.match(scene.name), scene.name
         d = scene.description
         assert d.strip() and d == d.strip() and "\n" not in d, scene.name
         assert scene.tags and set(scene.tags) <= set(TAGS), (scene.name, scene.tags)
         assert len(set(scene.tags)) == len(scene.tags), scene.name
-        assert callable(scene.build)
 
 
 def test_every_requirement_group_is_covered():
@@ -57,7 +55,7 @@ def test_unknown_name_lists_the_known_ones(tmp_path):
 
 
 def test_film_size_comes_from_the_arguments(tmp_path):
-    scene = build_base_scene("cornell-box", tmp_path / "cb", width=48, height=24)
+    scene = build_base_scene("box-room", tmp_path / "cb", width=48, height=24)
     film = scene.sensor().props["film"]
     assert (film.props["width"], film.props["height"]) == (48, 24)
 

@@ -8,7 +8,7 @@ from pipeline.manifest.schema import Randomizers, TextureRandomizer
 from pipeline.scenegen.colour import blackbody_rgb
 from pipeline.scenegen.randomize import SceneFrame, randomize
 from pipeline.scenes.mitsuba_xml import read_xml, to_xml_string
-from pipeline.scenes.model import RGB, Plugin
+from pipeline.scenes.model import Plugin
 from tests.scenes.factory import small_room
 
 FRAME = SceneFrame(diagonal=7.0, focus=2.6, up=(0.0, 1.0, 0.0))
@@ -74,8 +74,10 @@ def test_only_requested_randomizers_run(tmp_path):
     cfg = Randomizers(lights=None, materials=None, textures=None)
     v, rec = randomize(base, cfg, FRAME, np.random.default_rng(0), tmp_path / "v")
     assert {e["what"].split(".")[0] for e in rec.entries} == {"camera"}
-    assert isinstance(v.shape_emitter(next(s for s in v.shapes() if s.id == "lamp")
-                                      ).props["radiance"], RGB)
+    def lamp(scene):
+        return scene.shape_emitter(next(s for s in scene.shapes() if s.id == "lamp"))
+
+    assert np.array_equal(lamp(v).props["radiance"].value, lamp(base).props["radiance"].value)
 
 
 def test_blackbody_is_unit_luminance_and_warm_to_cool():

@@ -151,4 +151,5 @@ def test_import_mitsuba3_copies_assets_and_bad_files(mi, tmp_path):
 
 def test_look_at_matches_camera_frame():
     m = look_at((0, 0, 0), (0, 0, -1), (0, 1, 0))
-    assert np.allclose(Transform(m).apply_point([0, 0, 1]), [0, 0, -1])
+    t = Transform(m).matrix
+    assert np.allclose(t[:3, :3] @ [0, 0, 1] + t[:3, 3], [0, 0, -1])

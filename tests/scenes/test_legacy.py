@@ -13,9 +13,6 @@ import pytest
 from pipeline.errors import InputError
 from pipeline.scenes.legacy import LegacyTranslation, is_legacy_xml, translate_legacy
 
-SCENES = Path(__file__).resolve().parents[2].parent / "shared" / "scenes"
-SCENE_FILES = sorted(SCENES.glob("*/*.xml")) if SCENES.is_dir() else []
-
 
 def legacy(tmp_path: Path, body: str, name: str = "scene.xml",
            version: str = "0.6.0") -> Path:
@@ -643,11 +640,8 @@ def shrink(xml: str, width: int) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
-@pytest.mark.parametrize("src", SCENE_FILES or [None],
-                         ids=[f"{p.parent.name}/{p.name}" for p in SCENE_FILES] or ["absent"])
-def test_shared_scene_loads(mi, tmp_path, src):
-    if src is None:
-        pytest.skip(f"{SCENES} is not present (a user's fresh clone)")
+def test_shared_scene_loads(mi, tmp_path, shared_scene_file):
+    src = shared_scene_file
     assert is_legacy_xml(src)
     tr = translate_legacy(src, missing_textures="grey")  # some variants lack their textures
     assert tr.warnings and all(w.startswith(f"{src.name}:") for w in tr.warnings)
@@ -662,22 +656,20 @@ def test_shared_scene_loads(mi, tmp_path, src):
     assert img.min() >= 0 and img.max() > 0.01
 
 
-def test_shared_scene_warnings(tmp_path):
-    if not SCENES.is_dir():
-        pytest.skip(f"{SCENES} is not present (a user's fresh clone)")
-    lamp = translate_legacy(SCENES / "veach-lamp" / "scene.xml")
+def test_shared_scene_warnings(shared_scenes):
+    lamp = translate_legacy(shared_scenes / "veach-lamp" / "scene.xml")
     warned(lamp, "ward", "roughconductor")
     warned(lamp, "sppm", "'path'", "max_depth 6")
-    torus = translate_legacy(SCENES / "torus" / "scene.xml")
+    torus = translate_legacy(shared_scenes / "torus" / "scene.xml")
     warned(torus, "sunsky", "sun_aperture")
     warned(torus, "dielectric", "roughdielectric")
-    sponza = translate_legacy(SCENES / "sponza" / "scene.xml")
+    sponza = translate_legacy(shared_scenes / "sponza" / "scene.xml")
     warned(sponza, "phong")
     warned(sponza, "maxSmoothAngle 40", "file's own vertex normals")
-    living = translate_legacy(SCENES / "living-room" / "scene.xml")
+    living = translate_legacy(shared_scenes / "living-room" / "scene.xml")
     warned(living, "roughdiffuse")
     warned(living, "trilinear")
     warned(living, "hdrfilm", "gamma")
     root = ET.fromstring(living.xml)
     assert root.find("emitter").get("type") == "envmap"
-    assert (SCENES / "living-room" / "textures" / "Sky 19.exr").resolve() in living.assets
+    assert (shared_scenes / "living-room" / "textures" / "Sky 19.exr").resolve() in living.assets

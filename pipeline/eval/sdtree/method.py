@@ -1,42 +1,40 @@
 """The ``sdtree`` evaluation method: practical path guiding (Mueller et al. 2017), trained online
 inside the time budget, guiding the first ``guide_depth`` vertices with a smooth, diffuse BSDF
-lobe, with a selection probability learned per spatial leaf.
+lobe, with a selection probability learned per spatial leaf. The SD-tree itself (tree, device
+tables, recording, the guide the integrator samples) is ``pipeline.render.guided.sdtree``.
 
 Training (Mueller sec. 5): pass k renders ``2^k`` spp with the guide of the previous passes
 (pass 0: BSDF sampling only, no guide) through the ``guided`` integrator with
 ``record = "all"``, bins every recorded vertex's sample (position, direction, its mixture pdf,
-the luminance of the radiance arriving along it) into the SD-tree on the device
-(``record_dr``) and refines it. Passes double while the training time plus the next pass
-(estimated as twice the last; passes 0-2 always run) fits in ``train_fraction`` of the budget;
-the rest of the budget renders the final image with the last guide. The training passes' images
-are kept (Mueller 2017 drops them): every pass is an unbiased estimate, so the image is the
-spp-weighted mean of all passes and the final rounds (fixed weights keep it unbiased; Mueller
-2019 weights by estimated variance). All of it is timed.
+the luminance of the radiance arriving along it) into the SD-tree on the device and refines it.
+Passes double while the training time plus the next pass (estimated as twice the last; passes
+0-2 always run) fits in ``train_fraction`` of the budget; the rest of the budget renders the
+final image with the last guide. The training passes' images are kept (Mueller 2017 drops them):
+every pass is an unbiased estimate, so the image is the spp-weighted mean of all passes and the
+final rounds (fixed weights keep it unbiased; Mueller 2019 weights by estimated variance). All
+of it is timed.
 
-Selection probability (DESIGN.md section 7; the issue's "a guide that cannot help must get out
-of the way"): per spatial leaf and lobe class (diffuse only / with a glossy lobe, so a glossy
-floor and the diffuse wall beside it in one leaf get their own), the argmin over
-``tree.alpha_grid`` (0 .. 0.8) of the second moment of the vertex estimator, estimated from the
-pass's records by importance weights (``record_dr.deposit``): a record drawn from the mixture
-``pdf`` contributes ``c2 * pdf / (a pg + (1 - a) pb)`` for each candidate ``a``, ``c2`` being
-what its direction added to the pixel, squared and weighted by ``1 / (estimate^2 + 0.01)`` as the
-rMSE weighs that pixel (estimate: the passes' image so far). The guide's pdf is recorded also
-where its alpha is 0, so a leaf can leave 0. Pass k's records judge pass k's guide and set the
-alphas of the next guide (at least 256 records per leaf and class; else 0.5, Mueller's fixed
-mixture). Alpha is 0 in spatial leaves not trained yet (fewer than 64 records: a uniform sphere
-would only double the BSDF weights) and at vertices whose BSDF has no diffuse lobe (rough
-metal, rough glass: guiding them made sun caustics through rough glass in the torus scene
-rarer and heavier, failing the unbiasedness test). Of fixed 0.25 / 0.5 / 0.75 and learned, the
-learned alpha had the lowest relative variance per sample in sponza and living-room (80 px).
+Selection probability (DESIGN.md section 7: a guide that cannot help must get out of the way):
+per spatial leaf and lobe class (diffuse only / with a glossy lobe, so a glossy floor and the
+diffuse wall beside it in one leaf get their own), the argmin over ``tree.alpha_grid``
+(0 .. 0.8) of the second moment of the vertex estimator, estimated from the pass's records by
+importance weights (``record_dr.deposit``): a record drawn from the mixture ``pdf`` contributes
+``c2 * pdf / (a pg + (1 - a) pb)`` for each candidate ``a``, ``c2`` being what its direction
+added to the pixel, squared and weighted by ``1 / (estimate^2 + 0.01)`` as the rMSE weighs that
+pixel (estimate: the passes' image so far). The guide's pdf is recorded also where its alpha is
+0, so a leaf can leave 0. Pass k's records judge pass k's guide and set the alphas of the next
+guide (at least 256 records per leaf and class; else 0.5, Mueller's fixed mixture). Alpha is 0
+in spatial leaves not trained yet (fewer than 64 records: a uniform sphere would only double the
+BSDF weights) and at vertices whose BSDF has no diffuse lobe (rough metal, rough glass: guiding
+them made sun caustics through rough glass rarer and heavier, failing the unbiasedness test).
 
 What is smaller than Mueller's: guiding and recording stop at depth ``guide_depth`` = 3 (the
 first three vertices; Mueller: all), which kept the variance per sample of all-vertex guiding
-(sponza, living-room) while cutting the training passes' cost from 1.7x to 1.33x pt's per sample;
-no spatial/directional box filtering of the records (nearest leaf); the spatial split constant
-``c`` defaults to 4000 instead of 12000, because our images have 1-10 % of the pixels of
-Mueller's and so far fewer records per pass. The recorded radiance is the MIS-weighted estimate
-along the sampled direction (NEE at the vertex itself excluded), so light that NEE samples well
-is partly discounted, as in Mueller's implementation.
+while cutting the training passes' cost; no spatial/directional box filtering of the records
+(nearest leaf); the spatial split constant ``c`` defaults to 4000 instead of 12000, because our
+images have far fewer pixels than Mueller's and so far fewer records per pass. The recorded
+radiance is the MIS-weighted estimate along the sampled direction (NEE at the vertex itself
+excluded), so light that NEE samples well is partly discounted, as in Mueller's implementation.
 """
 
 from __future__ import annotations
@@ -47,55 +45,15 @@ from typing import Any
 import numpy as np
 
 from pipeline.eval.budget import BudgetRun, render_budget, spp_weighted_mean
-from pipeline.eval.methods import EvalContext, Method, square_image
-from pipeline.eval.metrics import EPSILON, luminance
-from pipeline.eval.sdtree.guide_dr import SDTreeGuideDr, SpatialTreeDr
-from pipeline.eval.sdtree.record_dr import PassBins
-from pipeline.eval.sdtree.tree import N_LOBE_CLASSES, SDTree
+from pipeline.eval.context import EvalContext, Method, square_image
+from pipeline.eval.metrics import EPSILON
+from pipeline.imaging import luminance
 from pipeline.render.camera import pixel_paths
+from pipeline.render.guided.sdtree.direction_guide import SDTreeDirectionGuide
+from pipeline.render.guided.sdtree.guide_dr import SDTreeGuideDr, SpatialTreeDr
+from pipeline.render.guided.sdtree.record_dr import PassBins
+from pipeline.render.guided.sdtree.tree import SDTree
 from pipeline.seeds import uint32_seed
-
-
-class SDTreeDirectionGuide:
-    """The ``DirectionGuide`` of an SD-tree: the vertex's spatial leaf and lobe class (diffuse
-    only, or with a glossy lobe), whose selection probability is the tree's (``SDTree.alpha``,
-    learned per leaf and class, or fixed), 0 in leaves whose distribution was not learned
-    (uniform); used at every smooth vertex (``all_vertices``) or at the first one only. The
-    context is ``leaf * 2 + class``."""
-
-    per_pixel = False
-
-    def __init__(self, tree: SDTreeGuideDr, alpha: np.ndarray | float, all_vertices: bool = True,
-                 diffuse_only: bool = True) -> None:
-        import mitsuba as mi
-
-        self.tree = tree
-        a = np.broadcast_to(np.asarray(alpha, dtype=np.float64), (tree.n_leaves, N_LOBE_CLASSES))
-        self.alpha = np.where(tree.trained[:, None], np.clip(a, 0.0, 1.0), 0.0)
-        self.all_vertices = bool(all_vertices)
-        self.diffuse_only = bool(diffuse_only)
-        self.leaf_alpha = mi.Float(self.alpha.astype(np.float32).ravel())
-
-    def at(self, si: Any, pixel: Any, active: Any) -> Any:
-        import drjit as dr
-        import mitsuba as mi
-
-        glossy = mi.has_flag(si.bsdf().flags(), mi.BSDFFlags.Glossy)
-        return self.tree.lookup(si.p, active) * N_LOBE_CLASSES + dr.select(
-            glossy, mi.UInt32(1), mi.UInt32(0))
-
-    def alpha_at(self, ctx: Any, active: Any) -> Any:
-        import drjit as dr
-        import mitsuba as mi
-
-        return dr.gather(mi.Float, self.leaf_alpha, ctx, active)
-
-    def sample(self, ctx: Any, s1: Any, s2: Any, active: Any) -> Any:
-        d, _ = self.tree.sample(ctx // N_LOBE_CLASSES, s1, s2, active)
-        return d
-
-    def pdf(self, ctx: Any, d: Any, active: Any) -> Any:
-        return self.tree.pdf(ctx // N_LOBE_CLASSES, d, active)
 
 
 def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
@@ -116,8 +74,8 @@ def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
     spp = int(spp)
     total = w * h * spp
     if max_lanes is None:
-        # Tracing the integrator costs ~0.03 s a call, and a chunk's vertex records take ~450
-        # bytes a lane: 2**18 lanes was the fastest of 2**16, 2**18 and 2**20 (sponza, 80 px).
+        # Each call traces the integrator anew, and a chunk's vertex records take hundreds of
+        # bytes a lane: 2**18 lanes balances the two.
         max_lanes = 1 << 18
     lanes_max = max(spp, max_lanes // spp * spp)  # whole pixels per chunk
     image = np.zeros((w * h, 3), np.float64)
@@ -132,7 +90,7 @@ def training_pass(mi: Any, scene: Any, integrator: Any, spp: int, seed: int,
     try:
         for k, start in enumerate(range(0, total, lanes_max)):
             n = min(lanes_max, total - start)
-            # (Opaque offsets in pixel_paths: 2-7 s of compile per spp and chunk otherwise.)
+            # (Opaque offsets in pixel_paths: otherwise one compile per spp and chunk.)
             ray, pix, sampler = pixel_paths(mi, sensor, start, n, spp,
                                             uint32_seed(seed, "sdtree-pass", k))
             integrator.set_pixels(pix)
@@ -185,12 +143,11 @@ class SDTreeMethod(Method):
         self._guide: SDTreeGuideDr | None = None
 
     def run(self, ec: EvalContext, budget_s: float, seed: int, on_round=None) -> BudgetRun:
-        from pipeline.eval.guided import register
+        from pipeline.render.guided.integrator import guided_integrator
 
         mi = ec.mi
         t_start = time.perf_counter()
-        register()
-        integrator = mi.load_dict({"type": "guided", "max_depth": ec.max_depth})
+        integrator = guided_integrator(ec.max_depth)
         integrator.guide_depth = self.guide_depth
         tree = SDTree.from_scene(ec.scene, c=self.c, rho=self.rho,
                                  max_dir_depth=self.max_dir_depth,

@@ -108,8 +108,8 @@ _SCENES = [
               "event estimation cannot see through the glass.", ("specular", "indirect"),
               materials.glass_window),
     # easy ---------------------------------------------------------------------------------------
-    BaseScene("cornell-box", "Cornell-box-like room with coloured walls, two blocks and a "
-              "ceiling light; an easy reference.", ("easy",), easy.cornell_box),
+    BaseScene("box-room", "Cornell-box-like room with coloured walls, two blocks and a "
+              "ceiling light; an easy reference.", ("easy",), easy.box_room),
     BaseScene("sphere-on-plane", "Diffuse sphere on a plane under a uniform sky; an easy "
               "reference with one soft contact shadow.", ("easy",), easy.sphere_on_plane),
 ]

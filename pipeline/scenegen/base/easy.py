@@ -10,7 +10,7 @@ from pipeline.scenegen.base.builder import SceneBuilder
 from pipeline.scenegen.base.common import ground, room
 
 
-def cornell_box(b: SceneBuilder) -> None:
+def box_room(b: SceneBuilder) -> None:
     white = b.diffuse("cb-white", (0.73, 0.71, 0.68))
     red = b.diffuse("cb-red", (0.63, 0.065, 0.05))
     green = b.diffuse("cb-green", (0.14, 0.45, 0.09))

@@ -351,11 +351,6 @@ class SDTree:
         """Deepest spatial node (the number of descent steps of a lookup)."""
         return int(self.node_depth.max())
 
-    @property
-    def sample_counts(self) -> np.ndarray:
-        """Samples recorded per leaf in the current pass (int64)."""
-        return np.array([t.n_samples for t in self.building], dtype=np.int64)
-
     def threshold(self, iteration: int) -> float:
         """Mueller's spatial split threshold ``c * sqrt(2**iteration)``."""
         return self.c * float(np.sqrt(2.0 ** int(iteration)))
@@ -517,10 +512,6 @@ class SDTree:
             _, b = trees[int(nd)]
             self.sampling.append(b)
             self.building.append(b.rebuilt(self.rho, self.max_dir_depth))
-
-    def leaf_boxes(self) -> tuple[np.ndarray, np.ndarray]:
-        """(lo, hi) float64 (n_leaves, 3) boxes of the leaves."""
-        return self.node_lo[self.leaf_node], self.node_hi[self.leaf_node]
 
     def to_grids(self, resolution: int | None = None) -> np.ndarray:
         """(n_leaves, res, res) float64 probabilities of each leaf's SAMPLING DTree over the grid

@@ -5,7 +5,7 @@ Every DTree of an ``SDTree`` is at most ``max_dir_depth`` levels deep, so each o
 a union of the cells of the ``2**max_dir_depth`` square grid: summing the records per (spatial
 leaf, cell) with atomic adds on the device and then per DTree leaf (``SDTree.record_grids``)
 gives the energies ``SDTree.record`` would, without moving millions of records to numpy (that
-transfer and the numpy descent cost as much as the pass's rendering, measured). The validity
+transfer and the numpy descent would cost about as much as rendering the pass). The validity
 rules are ``SDTree.record``'s: a record with a non-finite position, direction, radiance or
 ratio, a negative radiance, a pdf <= 0 or a zero direction is dropped; zero radiance counts.
 Import after ``mitsuba.set_variant``.
@@ -17,14 +17,14 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.eval.sdtree.guide_dr import SpatialTreeDr, cell_of_dr
-from pipeline.eval.sdtree.tree import N_LOBE_CLASSES, SDTree
+from pipeline.render.guided.sdtree.guide_dr import SpatialTreeDr, cell_of_dr
+from pipeline.render.guided.sdtree.tree import N_LOBE_CLASSES, SDTree
 
 
 class PassBins:
     """One pass's records summed on the device per (spatial leaf, cell) over all its chunks,
-    deposited into the tree once (``flush``): turning a leaf's grid into DTree energies costs
-    about half a millisecond in numpy, which per chunk was a fifth of a training pass."""
+    deposited into the tree once (``flush``): turning a leaf's grid into DTree energies is done
+    in numpy, too slow to repeat for every chunk of a pass."""
 
     def __init__(self, tree: SDTree, spatial: SpatialTreeDr, moments: bool = False) -> None:
         import drjit as dr

@@ -1,13 +1,11 @@
 """A voxel grid over an SD-tree's box that starts the spatial descent deep in the tree (numpy).
 
-Profiling the guided render of the narrow-opening scenes showed the spatial descent (one
-symbolic-loop step of three gathers per tree level, 12 levels there) to be nearly all of what a
-guided vertex costs over path tracing: with a free lookup the guided render cost 1.0x ``path``,
-with the descent 1.45x. Mueller's tree splits every node at its middle, the axis cycling x, y, z
-with depth, so the nodes down to depth ``3 * levels`` are exactly the cells of a
-``2**levels``-per-axis grid. Per voxel this module gives the deepest node containing the whole
-voxel (a leaf wherever the tree is at most ``3 * levels`` deep): one gather then replaces the
-descent's first ``3 * levels`` steps, and the descent goes on from there.
+The spatial descent (one symbolic-loop step of three gathers per tree level) is most of what a
+guided vertex costs over path tracing in a deep tree. Mueller's tree splits every node at its
+middle, the axis cycling x, y, z with depth, so the nodes down to depth ``3 * levels`` are
+exactly the cells of a ``2**levels``-per-axis grid. Per voxel this module gives the deepest node
+containing the whole voxel (a leaf wherever the tree is at most ``3 * levels`` deep): one gather
+then replaces the descent's first ``3 * levels`` steps, and the descent goes on from there.
 
 Exactness: the grid's boundaries are the tree's float32 split values themselves, computed by the
 same recursive rounding as ``SDTree.refine``, and a point's voxel is chosen by comparing with
@@ -25,7 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from pipeline.eval.sdtree.tree import SDTree
+    from pipeline.render.guided.sdtree.tree import SDTree
 
 VOXEL_LEVELS = 6
 """Splits per axis the grid resolves: 64^3 voxels (1 MiB of int32 start nodes), tree depth 18."""

@@ -26,10 +26,10 @@ guided vertex and ``p_bsdf`` elsewhere. Deeper vertices are ordinary path tracin
 roulette, ``max_depth`` (-1: infinite; 1: emitters seen directly only) and ``rr_depth`` follow
 Mitsuba's ``path`` exactly. Without a guide, or with alpha = 0, this is ``path`` in expectation.
 
-The guide is any object with the ``DirectionGuide`` protocol below (per-pixel leaf guides,
-``PixelGuide``; the SD-tree's spatial guide, ``pipeline.eval.sdtree``): ``at(si, pixel)`` gives a
-per-lane context, ``alpha``, ``sample`` and ``pdf`` (solid angle, world directions) use it. The
-selection probability ``alpha`` is per lane: 0 switches the guide off there.
+The guide is any object with the ``DirectionGuide`` protocol (``guide``; per-pixel leaf guides,
+``pixel.PixelGuide``; the SD-tree's spatial guide, ``sdtree.direction_guide``): ``at(si, pixel)``
+gives a per-lane context, ``alpha``, ``sample`` and ``pdf`` (solid angle, world directions) use
+it. The selection probability ``alpha`` is per lane: 0 switches the guide off there.
 
 A guide whose ``all_vertices`` is True (the SD-tree, as Mueller et al. use it) is used at every
 vertex with a smooth BSDF, not only the first; one whose ``diffuse_only`` is True only where the
@@ -60,30 +60,23 @@ film) and keeps it for the following ``sample()`` call of the same ``render()``.
 
 Usage (after ``init_mitsuba``)::
 
-    from pipeline.eval.guided import PixelGuide, register
-    register()                       # also done on import when a variant is already set
-    integrator = mi.load_dict({"type": "guided", "max_depth": 5})
-    integrator.set_guide(PixelGuide.from_numpy(dist, normals, alpha, width, height))
+    from pipeline.render.guided.integrator import guided_integrator
+    from pipeline.render.guided.pixel import PixelGuide
+    guide = PixelGuide.from_numpy(dist, normals, alpha, width, height)
+    integrator = guided_integrator(5, guide)   # registers ``guided``, then mi.load_dict
     image = mi.render(scene, integrator=integrator, spp=64)
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import drjit as dr
 import mitsuba as mi
-import numpy as np
 
-from pipeline.directions.guiding import LeafDistribution
-from pipeline.directions.guiding_dr import LeafDistributionDr
-from pipeline.directions.square import INV_PI, local_to_square, square_to_local
+from pipeline.render.guided.guide import DirectionGuide
 
 NAME = "guided"
-VERTEX_GATE = 0.95
-"""Cosine between a path's vertex normal and its pixel's above which a per-vertex-frame guide
-is used (``PixelGuide.vertex_frame``)."""
 
 
 def _mis_weight(pdf_a: Any, pdf_b: Any) -> Any:
@@ -91,95 +84,6 @@ def _mis_weight(pdf_a: Any, pdf_b: Any) -> Any:
     a2, b2 = dr.square(pdf_a), dr.square(pdf_b)
     w = a2 / (a2 + b2)
     return dr.select(dr.isfinite(w), w, 0.0)
-
-
-class DirectionGuide(Protocol):
-    """What the integrator needs of a guide (all methods trace inside the symbolic loop)."""
-
-    per_pixel: bool
-    """True: ``at`` needs the film pixel of each lane (and width/height must match the film)."""
-
-    def at(self, si: Any, pixel: Any, active: Any) -> Any:
-        """Per-lane context at the guided vertex (e.g. pixel and frame, or a spatial leaf)."""
-
-    def alpha_at(self, ctx: Any, active: Any) -> Any:
-        """Guide selection probability in [0, 1) per lane."""
-
-    def sample(self, ctx: Any, s1: Any, s2: Any, active: Any) -> Any:
-        """A world direction from one uniform Float and one uniform Point2f."""
-
-    def pdf(self, ctx: Any, d: Any, active: Any) -> Any:
-        """Solid-angle density at world direction ``d`` (exactly what ``sample`` realizes)."""
-
-
-@dataclass
-class PixelGuide:
-    """Per-pixel guide of a film: leaf distributions, tile-frame normals and selection alpha."""
-
-    dist: LeafDistributionDr
-    """Rows are film pixels, row = y * width + x."""
-    normals: Any
-    """mi.Vector3f of width * height unit tile-frame normals (world space)."""
-    alpha: Any
-    """mi.Float of width * height guide selection probabilities in [0, 1)."""
-    width: int
-    height: int
-    vertex_frame: bool = False
-    """False: the guide's square lives in the frame of ``normals`` (the pixel centre's vertex,
-    or its tile). True: in the frame of each path's own vertex, and only where that vertex's
-    normal is within ``VERTEX_GATE`` of the pixel's (elsewhere alpha is 0): a pixel whose
-    footprint spans two surfaces guides only the paths on the surface its guide was built on."""
-    per_pixel = True
-
-    def at(self, si: Any, pixel: Any, active: Any) -> Any:
-        n_pix = dr.gather(mi.Vector3f, self.normals, pixel, active)
-        if not self.vertex_frame:
-            return pixel, mi.Frame3f(n_pix), mi.Bool(True)
-        n = si.sh_frame.n
-        n = dr.select(dr.dot(n, si.to_world(si.wi)) < 0, -n, n)
-        return pixel, mi.Frame3f(n), dr.dot(n, n_pix) >= VERTEX_GATE
-
-    def alpha_at(self, ctx: Any, active: Any) -> Any:
-        return dr.select(ctx[2], dr.gather(mi.Float, self.alpha, ctx[0], active), 0.0)
-
-    def sample(self, ctx: Any, s_leaf: Any, s_uv: Any, active: Any) -> Any:
-        pixel, frame, _ = ctx
-        uv, _ = self.dist.sample(pixel, s_leaf, s_uv, active)
-        x, y, z = square_to_local(uv.x, uv.y)
-        return frame.to_world(mi.Vector3f(x, y, z))
-
-    def pdf(self, ctx: Any, d: Any, active: Any) -> Any:
-        pixel, frame, _ = ctx
-        local = frame.to_local(d)
-        u, v, valid = local_to_square(local.x, local.y, local.z)
-        active = active & valid
-        p_sq = self.dist.pdf(pixel, mi.Point2f(u, v), active)
-        return dr.select(active, p_sq * dr.maximum(local.z, 0.0) * INV_PI, 0.0)
-
-    @classmethod
-    def from_numpy(cls, dist: LeafDistribution | LeafDistributionDr, normals: np.ndarray,
-                   alpha: np.ndarray | float, width: int, height: int,
-                   vertex_frame: bool = False) -> PixelGuide:
-        """Build from numpy: ``normals`` (P, 3) or (3,), ``alpha`` (P,) or a scalar.
-
-        Normals are normalized; alpha is clipped to [0, 1] (NaN -> 0). alpha = 1 is unbiased only
-        where the tile hemisphere covers the BSDF's support.
-        """
-        p = int(width) * int(height)
-        if isinstance(dist, LeafDistribution):
-            dist = LeafDistributionDr(dist)
-        if dr.width(dist.cdf) != p * dist.n_leaves:
-            raise ValueError(f"the guide must have {p} rows (width * height), "
-                             f"got {dr.width(dist.cdf) // dist.n_leaves}")
-        n = np.broadcast_to(np.asarray(normals, dtype=np.float64), (p, 3))
-        norm = np.linalg.norm(n, axis=1, keepdims=True)
-        if not np.all(np.isfinite(n)) or np.any(norm == 0):
-            raise ValueError("tile normals must be finite and non-zero")
-        n = (n / norm).astype(np.float32)
-        a = np.broadcast_to(np.asarray(alpha, dtype=np.float64), (p,))
-        a = np.clip(np.nan_to_num(a, nan=0.0), 0.0, 1.0).astype(np.float32)
-        return cls(dist=dist, normals=mi.Vector3f(n[:, 0], n[:, 1], n[:, 2]), alpha=mi.Float(a),
-                   width=int(width), height=int(height), vertex_frame=bool(vertex_frame))
 
 
 def _integrator_class() -> type:
@@ -316,7 +220,7 @@ def _integrator_class() -> type:
             if record_all:
                 b = self._call["buf"]
                 # One kernel for the loop, its scatters and L: a gather from an unevaluated L
-                # would replay the whole path once per channel (4 megakernels, measured).
+                # would replay the whole path once per channel (one megakernel each).
                 dr.eval(L, valid_ray)
                 entry = dr.arange(mi.UInt32, n_lanes * depth_cap)
                 l_end = dr.gather(mi.Spectrum, L, entry // depth_cap)
@@ -488,6 +392,15 @@ def register() -> None:
     cls = _integrator_class()
     mi.register_integrator(NAME, lambda props: cls(props))
     _REGISTERED.add(variant)
+
+
+def guided_integrator(max_depth: int, guide: DirectionGuide | None = None) -> Any:
+    """A ``guided`` integrator at ``max_depth`` (registered first), guiding with ``guide``
+    (None: plain path tracing until ``set_guide``)."""
+    register()
+    integrator = mi.load_dict({"type": NAME, "max_depth": int(max_depth)})
+    integrator.set_guide(guide)
+    return integrator
 
 
 def _register_if_ready() -> None:

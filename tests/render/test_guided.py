@@ -18,14 +18,15 @@ LIGHT = np.array([0.0, 0.99, 0.01])
 
 @pytest.fixture(scope="module")
 def guided(mi):
-    from pipeline.eval import guided
+    """The pixel guide's module, with the ``guided`` integrator registered."""
+    from pipeline.render.guided import integrator, pixel
 
-    guided.register()
-    return guided
+    integrator.register()
+    return pixel
 
 
 def _scene(mi, kind: str):
-    from tests.eval.test_methods import cornell
+    from tests.render.cornell import cornell
 
     return cornell(mi, kind, RES)
 

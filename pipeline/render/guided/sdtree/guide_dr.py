@@ -10,20 +10,21 @@ zero is never sampled and has pdf 0 (BSDF sampling in the integrator's mixture c
 
 Everything traces symbolically: the spatial descent is a symbolic loop that starts at a voxel
 table's node (``voxels``), the cell choice a search of the leaf's CDF row restricted to the range
-of cells the sample's bucket can reach (``cell_ranges``; a full binary search over 4096 cells was
-most of a guided vertex's cost on the CPU). ``sample`` returns ``pdf(leaf, d)`` of the direction it
-made, so sampling weights and MIS weights of the integrator use the same function of the direction
-(a float32 round trip can move a point within ~1e-7 of a cell edge to the neighbouring cell; the
-density is then that cell's). Memory: two float32 and two uint32 tables of n_leaves * res**2
-entries (2048 leaves at res 64: 32 MiB each). Create after ``mitsuba.set_variant``.
+of cells the sample's bucket can reach (``cell_ranges``; a full binary search over every cell of
+the leaf would dominate a guided vertex's cost). ``sample`` returns ``pdf(leaf, d)`` of the
+direction it made, so sampling weights and MIS weights of the integrator use the same function of
+the direction (a float32 round trip can move a point within ~1e-7 of a cell edge to the
+neighbouring cell; the density is then that cell's). Memory: two float32 and two uint32 tables
+of n_leaves * res**2 entries (2048 leaves at res 64: 32 MiB each). Create after
+``mitsuba.set_variant``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from pipeline.eval.sdtree.tree import FOUR_PI, ONE_MINUS, SDTree
-from pipeline.eval.sdtree.voxels import VOXEL_LEVELS, start_nodes
+from pipeline.render.guided.sdtree.tree import FOUR_PI, ONE_MINUS, SDTree
+from pipeline.render.guided.sdtree.voxels import VOXEL_LEVELS, start_nodes
 
 INV_TWO_PI = float(1.0 / (2.0 * np.pi))
 
@@ -86,8 +87,8 @@ class SpatialTreeDr:
     """Dr.Jit tables of an SDTree's spatial binary tree: the leaf of a position, per lane.
 
     The descent starts at the node a voxel grid gives for the position
-    (``pipeline.eval.sdtree.voxels``; per axis ``2**ceil(depth / 3)`` voxels, at most 64):
-    usually a leaf, so no descent step runs."""
+    (``voxels``; per axis ``2**ceil(depth / 3)`` voxels, at most 64): usually a leaf, so no
+    descent step runs."""
 
     def __init__(self, tree: SDTree, levels: int | None = None) -> None:
         import drjit as dr
@@ -127,7 +128,7 @@ class SpatialTreeDr:
 
         The descent is a symbolic loop, not one unrolled step per tree level: the kernel is the
         same whatever the tree's depth, so a guide refined between training passes does not
-        recompile the renderer's kernels (about a second each on 2 cores)."""
+        recompile the renderer's kernels."""
         dr, mi = self._dr, self._mi
         axis, split, child = self.axis, self.split, self.child
         r = dr.opaque(mi.Int32, 1 << self.levels)

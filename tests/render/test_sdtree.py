@@ -5,11 +5,26 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.eval.sdtree import DTree, SDTree, dir_to_square, square_to_dir
-from pipeline.eval.sdtree.tree import FOUR_PI
+from pipeline.render.guided.sdtree.tree import (
+    FOUR_PI,
+    DTree,
+    SDTree,
+    dir_to_square,
+    square_to_dir,
+)
 from tests.stats import chi2_pvalue, sidak
 
 RES = 64  # 2**max_dir_depth with the default max_dir_depth = 6
+
+
+def _counts(tree: SDTree) -> np.ndarray:
+    """Samples recorded per leaf in the current pass."""
+    return np.array([t.n_samples for t in tree.building], dtype=np.int64)
+
+
+def _leaf_boxes(tree: SDTree) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (n_leaves, 3) boxes of the leaves."""
+    return tree.node_lo[tree.leaf_node], tree.node_hi[tree.leaf_node]
 
 
 def _unit(rng, n):
@@ -36,7 +51,7 @@ def _train(background: bool, passes: int = 3, n: int = 150_000) -> SDTree:
             c = (np.arange(RES) + 0.5) / RES
             uu, vv = np.meshgrid(c, c, indexing="ij")
             dirs = square_to_dir(uu.ravel(), vv.ravel())
-            lo, hi = tree.leaf_boxes()
+            lo, hi = _leaf_boxes(tree)
             pos = np.repeat(0.5 * (lo + hi), dirs.shape[0], axis=0)
             tree.record(pos, np.tile(dirs, (tree.n_leaves, 1)),
                         np.full(pos.shape[0], 1e-3), np.ones(pos.shape[0]))
@@ -56,7 +71,7 @@ def trained_bg():
 
 @pytest.fixture(scope="module")
 def guide_dr(mi):
-    from pipeline.eval.sdtree import guide_dr
+    from pipeline.render.guided.sdtree import guide_dr
 
     return guide_dr
 
@@ -220,11 +235,11 @@ def test_sdtree_splits_at_threshold(n, leaves):
     tree = SDTree([0, 0, 0], [1, 1, 1], c=100.0, margin=0.0)
     assert tree.threshold(2) == 200.0
     assert tree.record(*_records(rng, n)) == 0
-    assert tree.sample_counts.tolist() == [n]
+    assert _counts(tree).tolist() == [n]
     tree.refine(2)
     assert tree.n_leaves == leaves
-    assert tree.sample_counts.sum() == 0  # building trees restart
-    lo, hi = tree.leaf_boxes()
+    assert _counts(tree).sum() == 0  # building trees restart
+    lo, hi = _leaf_boxes(tree)
     np.testing.assert_allclose(np.prod(hi - lo, axis=1).sum(), 1.0)
     # Halving cycles x, y, z: after k splits per path each leaf is 1/2 along the first k axes.
     k = int(np.log2(leaves))
@@ -273,7 +288,7 @@ def test_sdtree_record_drops_bad_samples():
     assert tree.record(pos, d, rad, pdf) == 8
     assert tree.record(pos[8:], d[8:], rad[8:], pdf[8:]) == 0
     assert tree.n_dropped == 8
-    assert tree.sample_counts.tolist() == [8]
+    assert _counts(tree).tolist() == [8]
     assert np.isfinite(tree.building[0].total) and tree.building[0].total > 0
     with pytest.raises(ValueError):
         tree.record(pos, d, rad[:3], pdf)
@@ -320,7 +335,7 @@ def test_lookup_agrees_with_numpy(mi, guide_dr):
     leaf_dr = np.array(g.lookup(mi.Point3f(p[:, 0], p[:, 1], p[:, 2])))
     np.testing.assert_array_equal(leaf_dr, leaf_np)
     # Independent check: a point lies in its leaf's box (closed), an outside point's clamp does.
-    llo, lhi = tree.leaf_boxes()
+    llo, lhi = _leaf_boxes(tree)
     c = np.clip(p[:-60].astype(np.float64), lo, hi)
     assert np.all((llo[leaf_np[:-60]] <= c) & (c <= lhi[leaf_np[:-60]]))
     on = slice(20_000, 40_000)  # on a split plane: the upper child
@@ -333,8 +348,8 @@ def test_device_binning_equals_numpy_record(mi):
     energies, counts and drops, on a refined tree with deep DTrees and invalid records."""
     import drjit as dr
 
-    from pipeline.eval.sdtree.guide_dr import SpatialTreeDr
-    from pipeline.eval.sdtree.record_dr import PassBins, deposit
+    from pipeline.render.guided.sdtree.guide_dr import SpatialTreeDr
+    from pipeline.render.guided.sdtree.record_dr import PassBins, deposit
 
     rng = np.random.default_rng(21)
 
@@ -368,7 +383,7 @@ def test_device_binning_equals_numpy_record(mi):
                                    mi.Bool(valid))
         assert dropped == dropped_np > 0
         assert rec == int(valid.sum()) - dropped
-        np.testing.assert_array_equal(b.sample_counts, a.sample_counts)
+        np.testing.assert_array_equal(_counts(b), _counts(a))
         for ta, tb in zip(a.building, b.building, strict=True):
             np.testing.assert_allclose(tb.energy, ta.energy, rtol=2e-4, atol=1e-6)
         a.refine(it)
@@ -409,8 +424,8 @@ def test_device_moments_pick_the_alpha_that_helps(mi, guide_kind, expected):
     """Records drawn from the BSDF (uniform sphere, alpha 0 in use) of an integrand that is one
     lobe: a guide proportional to it is worth the largest alpha, a guide that gives the lobe no
     density is worth none, and the importance-weighted moments of ``deposit`` say so."""
-    from pipeline.eval.sdtree.guide_dr import SpatialTreeDr
-    from pipeline.eval.sdtree.record_dr import deposit
+    from pipeline.render.guided.sdtree.guide_dr import SpatialTreeDr
+    from pipeline.render.guided.sdtree.record_dr import deposit
 
     rng = np.random.default_rng(5)
     n = 40_000
@@ -599,7 +614,7 @@ def test_guide_traces_in_symbolic_loop(mi, guide_dr, trained):
 
 
 def test_voxel_grid_starts_the_descent_at_leaves_and_uses_the_tree_splits():
-    from pipeline.eval.sdtree.voxels import start_nodes
+    from pipeline.render.guided.sdtree.voxels import start_nodes
 
     rng = np.random.default_rng(31)
     tree = SDTree([-1, 0, 2], [3, 1, 2.5], c=400.0)
@@ -623,7 +638,7 @@ def test_voxel_grid_starts_the_descent_at_leaves_and_uses_the_tree_splits():
 
 
 def test_voxel_grid_falls_back_to_the_plain_descent_on_a_box_of_few_ulps(mi, guide_dr):
-    from pipeline.eval.sdtree.voxels import start_nodes
+    from pipeline.render.guided.sdtree.voxels import start_nodes
 
     rng = np.random.default_rng(32)
     lo = np.array([3e4, 3e4, 3e4])

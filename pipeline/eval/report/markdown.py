@@ -1,0 +1,173 @@
+"""report.md: the one-page summary of a scene's report, from the dict ``write_report`` writes.
+
+An equal-time rMSE table with the ratio to ``BASELINE``, with repeats the comparison over them
+(mean, median, ratio of means with its paired bootstrap interval) and every run's ratio, the spp
+and measured times, the unbiasedness results, and links to the images and figures.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from pipeline.eval.report.data import BASELINE, REFERENCE, number
+from pipeline.eval.report.figures import (
+    ERROR_COLORMAP,
+    ERROR_RANGE,
+    GUIDE_COLORMAP,
+    GUIDE_DECADES,
+    TONEMAP,
+)
+
+
+def _g(v: Any) -> str:
+    """A number with 3 significant digits ("inf" for inf; "-" when missing)."""
+    return "-" if v is None else f"{number(v):.3g}"
+
+
+def _repeats_table(cells: Mapping[str, Mapping[float, Mapping[str, Any]]], budgets: list[float],
+                   head: str, rule: str) -> list[str]:
+    """With repeated runs: each run's rMSE ratio to the baseline's run of the same repeat (run in
+    turn with it, so under the same load), per method and budget; [] without repeats."""
+    if not any("repeats" in e for row in cells.values() for e in row.values()):
+        return []
+    base = cells.get(BASELINE, {})
+    lines = ["", "Each cell above is the median-rMSE run. Every run's rMSE ratio to the "
+             f"{BASELINE} run of the same repeat:", "", head, rule]
+    for name, row in cells.items():
+        if name == BASELINE:
+            continue
+        out = []
+        for b in budgets:
+            runs = row[b].get("repeats") if b in row else None
+            pts = {r["repeat"]: number(r["rmse"]) for r in (base.get(b, {}).get("repeats") or [])}
+            if not runs or not pts:
+                out.append("-")
+                continue
+            out.append(" / ".join(f"{number(r['rmse']) / pts[r['repeat']]:.2f}"
+                                  if pts.get(r["repeat"], 0) > 0 else "-" for r in runs))
+        lines.append(f"| {name} | " + " | ".join(out) + " |")
+    return lines
+
+
+def _comparison_table(cells: Mapping[str, Mapping[float, Mapping[str, Any]]],
+                      budgets: list[float], head: str, rule: str) -> list[str]:
+    """With repeated runs: mean and median rMSE over the repeats, the ratio of means to the
+    baseline with its paired bootstrap interval, and whether the difference is resolved."""
+    comps = {name: {b: e.get("comparison") for b, e in row.items()} for name, row in cells.items()}
+    if not any(c and c.get("repeats", 1) > 1 for row in comps.values() for c in row.values()):
+        return []
+    lines = ["", f"## Over the repeats: mean rMSE (median), and the ratio of means to {BASELINE} "
+             "with its paired bootstrap interval", "", head, rule]
+    needs = []
+    for name, row in comps.items():
+        out = []
+        for b in budgets:
+            c = row.get(b)
+            if not c:
+                out.append("-")
+                continue
+            text = f"{_g(c['rmse_mean'])} ({_g(c['rmse_median'])})"
+            if "ratio_of_means" in c:
+                lo, hi = (number(x) for x in c["interval"])
+                level = round(100 * number(c["level"]))
+                text += (f"; {number(c['ratio_of_means']):.2f} [{lo:.2f}, {hi:.2f}] {level} %: "
+                         f"{c['verdict']}")
+                if "trimmed_interval" in c:
+                    tl, th = (number(x) for x in c["trimmed_interval"])
+                    text += (f"; trimmed {number(c['trimmed_ratio_of_means']):.2f} "
+                             f"[{tl:.2f}, {th:.2f}]")
+                if c.get("repeats_for_15pct"):
+                    needs.append(c["repeats_for_15pct"])
+            out.append(text)
+        lines.append(f"| {name} | " + " | ".join(out) + " |")
+    if needs:
+        n = max(comps[BASELINE][budgets[0]]["repeats"] if comps.get(BASELINE) else 0, 1)
+        lines += ["", f"With this spread, resolving a 15 % difference takes about "
+                  f"{int(np.median(needs))} repeats (median over methods and budgets; "
+                  f"{max(needs)} at most); this run has {n}."]
+    return lines
+
+
+def markdown(report: Mapping[str, Any], names: list[str], images: set[str],
+             guides: set[str], nonfinite: Mapping[str, int]) -> str:
+    """report.md of ``report`` (as written, with "figures"); ``names`` in table order, ``images``
+    and ``guides`` the names that have them, ``nonfinite`` pixel counts per name."""
+    ref = report["reference"]
+    lines = [f"# {report['scene']}", ""]
+    facts = []
+    if "resolution" in report:
+        facts.append(f"resolution {report['resolution'][0]} x {report['resolution'][1]}")
+    if "max_depth" in report:
+        facts.append(f"max depth {report['max_depth']}")
+    if "pixel" in report:
+        facts.append(f"guide pixel (x, y) = ({report['pixel'][0]}, {report['pixel'][1]})")
+    if facts:
+        lines += ["- " + ", ".join(facts)]
+    lines += [f"- reference: {ref['spp']} spp, its own estimated rMSE {_g(ref['rmse_estimate'])}",
+              ""]
+    budgets = [number(b) for b in report["budgets"]]
+    cells: dict[str, dict[float, Mapping[str, Any]]] = {
+        name: {number(e["budget_s"]): e for e in entries}
+        for name, entries in report["methods"].items()
+    }
+    head = "| method | " + " | ".join(f"{b:g} s" for b in budgets) + " |"
+    rule = "|---|" + "---:|" * len(budgets)
+    base = cells.get(BASELINE)
+    title = f"rMSE at equal time (ratio to {BASELINE})" if base else "rMSE at equal time"
+    lines += [f"## {title}", "", head, rule]
+    for name, row in cells.items():
+        out = []
+        for b in budgets:
+            e = row.get(b)
+            if e is None:
+                out.append("-")
+                continue
+            text = _g(e["rmse"])
+            pt = number(base[b]["rmse"]) if base and b in base else math.nan
+            if math.isfinite(pt) and pt > 0:
+                text += f" ({number(e['rmse']) / pt:.3g})"
+            out.append(text)
+        lines.append(f"| {name} | " + " | ".join(out) + " |")
+    lines += _comparison_table(cells, budgets, head, rule)
+    lines += _repeats_table(cells, budgets, head, rule)
+    lines += ["", "## Samples per pixel (measured time)", "", head, rule]
+    for name, row in cells.items():
+        out = [f"{row[b]['spp']} ({number(row[b]['time_s']):.3g} s)" if b in row else "-"
+               for b in budgets]
+        lines.append(f"| {name} | " + " | ".join(out) + " |")
+    unb = report.get("unbiasedness") or {}
+    if unb:
+        lines += ["", "## Unbiasedness (Welch t over pixel blocks, Sidak family-wise level, the "
+                  "rounds of every repeat of the largest budget)", "",
+                  "| method | result | min p | level | false alarm rate | block | channels "
+                  "| reference floor | tests (skipped) | rounds (method, reference) |",
+                  "|---|---|---:|---:|---:|---:|---|---|---:|---|"]
+        for name, u in unb.items():
+            result = "passed" if u.get("passed") else "**failed**"
+            rounds = ", ".join(str(k) for k in u.get("rounds", []))
+            floor = "yes" if u.get("reference_floor") else "no"
+            lines.append(f"| {name} | {result} | {_g(u.get('min_p'))} | {_g(u.get('level'))} "
+                         f"| {_g(u.get('false_alarm_rate'))} | {u.get('block', '-')} "
+                         f"| {u.get('channels', 'rgb')} | {floor} "
+                         f"| {u.get('blocks', '-')} ({u.get('skipped', '-')}) | {rounds} |")
+    lines += ["", "## Images", "", "![rMSE against time](error_vs_time.png)", "",
+              f"Tone mapping: {TONEMAP} (same for all). Relative error: per-pixel rMSE, log scale "
+              f"{ERROR_RANGE[0]:g} .. {ERROR_RANGE[1]:g}, {ERROR_COLORMAP}. Guides: density over "
+              f"the pixel's tile square (rows u, columns v), log scale over {GUIDE_DECADES} "
+              f"decades below the largest, {GUIDE_COLORMAP}. Magenta: non-finite.", "",
+              "| | image | relative error | guide |", "|---|---|---|---|",
+              f"| {REFERENCE} | [png](images/{REFERENCE}.png) [exr](images/{REFERENCE}.exr) | | |"]
+    for name in names:
+        image = f"[png](images/{name}.png) [exr](images/{name}.exr)" if name in images else ""
+        error = f"[png](errors/{name}.png)" if name in images else ""
+        guide = f"[png](guides/{name}.png)" if name in guides else ""
+        lines.append(f"| {name} | {image} | {error} | {guide} |")
+    bad = {n: c for n, c in nonfinite.items() if c}
+    if bad:
+        lines += ["", "Non-finite pixels (0 in the EXR, magenta in the PNGs): "
+                  + ", ".join(f"{n} {c}" for n, c in bad.items())]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,79 @@
+"""The names of the evaluation's methods, as a manifest (or ``--methods``) lists them.
+
+``pt``, ``sdtree``, ``samples[-TOKEN...]`` and ``oracle-dD[-TOKEN...]`` (D in ``ORACLE_DEPTHS``).
+A token changes how that method's per-pixel guide is made and used (``guide_token``). The
+grammar lives here, below the stages, so that checking a manifest does not import the
+evaluation; ``pipeline.eval.methods`` makes the methods from the parsed names.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+METHODS = ("pt", "sdtree", "oracle-d1", "oracle-d2", "oracle-d3", "samples")
+"""The methods an evaluation runs by default."""
+ORACLE_DEPTHS = (1, 2, 3)
+"""The uniform partition depths an oracle can have."""
+TARGETS = ("T", "L")
+"""What a per-pixel guide guides toward: "T" (what NEE does not sample well) or "L" (all)."""
+FRAMES = ("pixel", "vertex", "tile")
+"""The frame of a per-pixel guide's square."""
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def guide_token(token: str) -> tuple[str, Any]:
+    """The guide configuration field a name token sets, and its value: "T"/"L" the target, a
+    frame, "gate"/"nogate", "aNN" (alpha_max NN %), "zX" (alpha_z X >= 0). ValueError(token)
+    if unknown."""
+    if token in TARGETS:
+        return "target", token
+    if token in FRAMES:
+        return "frame", token
+    if token in ("gate", "nogate"):
+        return "gate", token == "gate"
+    if token[:1] == "a" and token[1:].isdigit() and 0 <= int(token[1:]) < 100:
+        return "alpha_max", int(token[1:]) / 100
+    if token[:1] == "z" and _is_number(token[1:]) and float(token[1:]) >= 0:
+        return "alpha_z", float(token[1:])
+    raise ValueError(token)
+
+
+@dataclass(frozen=True)
+class MethodName:
+    """A parsed method name."""
+
+    kind: str
+    """"pt", "sdtree", "samples" or "oracle"."""
+    depth: int | None = None
+    """An oracle's partition depth."""
+    tokens: tuple[str, ...] = ()
+    """The guide tokens of an oracle or ``samples``."""
+
+
+def parse_method_name(name: str) -> MethodName:
+    """The method ``name`` names; ValueError(name) if none, ValueError(token) for an unknown
+    guide token."""
+    if name == "pt":
+        return MethodName("pt")
+    if name == "samples" or name.startswith("samples-"):
+        tokens = tuple(name.split("-")[1:])
+        for t in tokens:
+            guide_token(t)
+        return MethodName("samples", None, tokens)
+    if name.startswith("oracle-d"):
+        depth, *tokens = name[8:].split("-")
+        if depth.isdigit() and int(depth) in ORACLE_DEPTHS:
+            for t in tokens:
+                guide_token(t)
+            return MethodName("oracle", int(depth), tuple(tokens))
+    if name == "sdtree":
+        return MethodName("sdtree")
+    raise ValueError(name)
