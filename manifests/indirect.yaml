@@ -17,6 +17,10 @@ scenegen:
     - {base: half-open-door, variants: 0}
     - {base: sunlit-opening, variants: 0}
 
+groundtruth:                # no variants, so no crops; the eval scenes are test scenes
+  splits:
+    test: [slit-room, half-open-door, sunlit-opening]
+
 eval:
   scenes: [slit-room.base, half-open-door.base, sunlit-opening.base]
   width: 64

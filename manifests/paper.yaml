@@ -75,6 +75,9 @@ groundtruth:
   store: log-half
   samples_per_block: [1, 2, 4, 8, 16]
   block_depths: [1, 2, 3, 4, 5]
+  splits:                   # by base scene: one of each kind held out per split; the rest train
+    validation: [cove-light, shelves, tiny-lights, street-canyon, glass-window]
+    test: [slit-room, table-chairs, lantern-slats, pergola, mirror-alcove]
 
 networks:
   r:                        # Fig. 5: image-direction network

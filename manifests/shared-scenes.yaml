@@ -16,6 +16,10 @@ scenegen:
     - {base: ../../shared/scenes/sponza/scene.xml, variants: 4}
     - {base: ../../shared/scenes/living-room/scene.xml, variants: 4}
 
+groundtruth:                # every base scene is an eval scene: all test
+  splits:
+    test: [veach-lamp, torus, sponza, living-room]
+
 eval:                       # the equal-time table of the closing note of issue 5
   scenes:
     - ../../shared/scenes/veach-lamp/scene.xml

@@ -37,6 +37,10 @@ groundtruth:
   samples_per_block: [1, 4]
   block_depths: [1, 2, 3]
   parents_per_tile: 8
+  splits:                   # by base scene; eval's slit-room.v000 must not be trained on
+    train: [box-room]
+    validation: []
+    test: [slit-room]
 
 networks:
   r:
@@ -52,6 +56,12 @@ networks:
     conv_kernels: 8
     conv_kernel_size: 3
     fc_widths: [16]
+
+train_r:                    # every network of Fig. 7, tiny, a few seconds each
+  steps: 400
+  batch_size: 4
+  checkpoint_every: 100
+  log_every: 20
 
 eval:                       # one tiny test scene, two short budgets, every method
   scenes: [slit-room.v000]

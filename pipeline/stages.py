@@ -10,6 +10,7 @@ STAGE_ORDER: tuple[str, ...] = ("scenegen", "groundtruth", "train_r", "train_q",
 IMPLEMENTED: dict[str, str] = {
     "scenegen": "pipeline.scenegen.stage:ScenegenStage",
     "groundtruth": "pipeline.groundtruth.stage:GroundtruthStage",
+    "train_r": "pipeline.train_r.stage:TrainRStage",
     "eval": "pipeline.eval.stage:EvalStage",
 }
 

@@ -51,3 +51,19 @@ def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
 def shared_scene_file(request: pytest.FixtureRequest, shared_scenes: Path) -> Path:
     """One XML file of the shared scenes (``pytest_generate_tests``)."""
     return request.param
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread(request):
+    """One torch thread for the network and training tests: their tensors are tiny, so threads
+    only add overhead, and a shared machine running other work oversubscribes them (a 2 s fit
+    then takes 20 s or more)."""
+    if not {"networks", "train_r"} & set(Path(str(request.node.path)).parts):
+        yield
+        return
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

@@ -49,7 +49,12 @@ def test_run_smoke_says_which_stages_ran(repo_root, tmp_path):
     assert (parse_manifest(resolved).model_dump()
             == load_manifest(repo_root / "manifests/smoke.yaml").model_dump())
     assert resolved["runner"]["device"] == "cpu" and "hierarchy" in resolved
-    for stage in ("scenegen", "groundtruth", "eval"):
+    # train_r: every network of Fig. 7 trained, compared with the raw sample means.
+    rep = json.loads((root / "train_r" / "report.json").read_text())
+    assert set(rep["networks"]) == {"image-direction", "image", "direction", "direction-image"}
+    spb1 = [r for r in rep["rows"] if r["spb"] == 1]
+    assert spb1 and all(r["image-direction"]["block_ratio_to_raw"] < 1 for r in spb1)
+    for stage in ("scenegen", "groundtruth", "train_r", "eval"):
         index = json.loads((root / stage / "index.json").read_text())
         assert index["tasks"]
         for tid, folder in index["tasks"].items():

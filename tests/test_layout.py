@@ -10,7 +10,7 @@ layers hold for every arrow.
 Layers, bottom up:
 
 - shared code: ``LOWER`` (directions, storage, render, scenes, manifest, runner, seeds, errors,
-  imaging) imports only shared code;
+  imaging, networks) imports only shared code;
 - the stages: ``STAGES`` each import shared code, and another stage only by the names its
   package publishes (``pipeline.<stage>`` itself, never ``pipeline.<stage>.<module>``);
 - the tools over the stages: the benchmarks (``TOOLS``) measure stage code and may import it;
@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "pipeline"
 
 LOWER = ("directions", "storage", "render", "scenes", "manifest", "runner", "seeds", "errors",
-         "imaging")
+         "imaging", "networks")
 STAGES = ("scenegen", "groundtruth", "train_r", "train_q", "eval", "ours")
 TOOLS = ("bench",)
 

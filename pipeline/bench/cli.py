@@ -107,6 +107,28 @@ def _bench_guides(args: argparse.Namespace) -> int:
     return _report(args, r, f"{r['scene']}: {line} (path at {r['spp']} spp)")
 
 
+def _bench_train_r(args: argparse.Namespace) -> int:
+    from pipeline.bench.train_r import bench_train_r
+    from pipeline.manifest import load_manifest
+
+    r = bench_train_r(load_manifest(args.manifest), steps=args.steps, repeats=args.repeats,
+                      threads=args.threads, device=args.device)
+    line = "; ".join(f"{k}: train {c['train_pixels_per_s'] / 1e3:.1f} k px/s "
+                     f"({c['train_over_inference']:.1f}x inference)"
+                     for k, c in r["kinds"].items())
+    return _report(args, r, f"{r['manifest']}: {line}")
+
+
+def _bench_reconstruct(args: argparse.Namespace) -> int:
+    from pipeline.bench.reconstruct import bench_reconstruct
+
+    r = bench_reconstruct(args.checkpoint, args.scene, args.out, width=args.width,
+                          crops=args.crops, device=args.device)
+    line = "; ".join(f"spb {s}: {c['network_block_rmse']:.3g} vs raw {c['raw_block_rmse']:.3g}"
+                     for s, c in r["spb"].items())
+    return _report(args, r, f"{r['scene']}: {line}; worst ratio {r['ratio']:.3f}")
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", required=True, help="Mitsuba 3 XML file or 'cornell-box'")
     p.add_argument("--max-depth", type=int, default=8, help="path depth for both (default 8)")
@@ -207,3 +229,31 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     gd.add_argument("--oracle-spl", type=int, default=2,
                     help="pilot samples per depth-3 leaf (default 2, as eval-scene)")
     gd.set_defaults(bench_func=_bench_guides, repeats=4)
+    tr = bsub.add_parser(
+        "train-r", help="R-network training throughput (pixels per second) per network kind",
+        description="Adam steps of every network of the manifest's train_r.networks at its "
+                    "sizes, against the same network's inference in the same run; medians "
+                    "over --repeats groups of --steps steps.")
+    tr.add_argument("--manifest", default="manifests/cpu.yaml",
+                    help="manifest whose sizes to time (default %(default)s)")
+    tr.add_argument("--steps", type=int, default=10, help="steps per timed group (default 10)")
+    tr.add_argument("--repeats", type=int, default=5, help="timed groups (default 5)")
+    tr.add_argument("--threads", type=int, default=None, help="torch threads (default torch's)")
+    tr.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    tr.add_argument("--json", action="store_true", help="print the result as JSON")
+    tr.set_defaults(bench_func=_bench_train_r)
+    rc = bsub.add_parser(
+        "reconstruct", help="a trained R-network on a scene it has never seen, against raw means",
+        description="Traces GT fields and sparse buffers for a few crops of --scene under the "
+                    "checkpoint's dataset settings, reconstructs them with the checkpoint and "
+                    "prints per samples per block the rMSE of the network and of the raw means, "
+                    "and 'ratio', the worst network/raw ratio.")
+    rc.add_argument("--checkpoint", required=True, help="a train_r task folder")
+    rc.add_argument("--scene", required=True, help="Mitsuba 3 XML, legacy 0.6 XML or USD")
+    rc.add_argument("--width", type=int, default=128, help="film width (default 128)")
+    rc.add_argument("--crops", type=int, default=3, help="crops traced (default 3)")
+    rc.add_argument("--out", default="runs/bench-reconstruct", help="work folder (default "
+                    "%(default)s)")
+    rc.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    rc.add_argument("--json", action="store_true", help="print the result as JSON")
+    rc.set_defaults(bench_func=_bench_reconstruct)

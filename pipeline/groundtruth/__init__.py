@@ -5,3 +5,17 @@ pixel, tile frames, the ground-truth incident radiance field of every valid pixe
 over its tile-frame square, and sparse sample buffers at every (samples per block, depth) pair.
 ``dataset`` is what later stages read.
 """
+
+from pipeline.groundtruth.dataset import (
+    Buffer,
+    Crop,
+    TileFrame,
+    crop_splits,
+    open_crop,
+    split_crops,
+)
+from pipeline.groundtruth.features import G_LAYERS
+from pipeline.groundtruth.field import block_means
+
+__all__ = ["G_LAYERS", "Buffer", "Crop", "TileFrame", "block_means", "crop_splits", "open_crop",
+           "split_crops"]

@@ -3,12 +3,21 @@
 ``feature_spp`` sub-pixel samples per pixel are traced to their first non-specular vertex
 (``pipeline.render.firsthit``); sample 0 is the pixel centre and is the vertex the pixel's field is
 computed at. Per pixel: mean and variance (averaged over components) of the shading normal, the
-position and the depth; x/y image gradients (central differences) of the three means; the albedo;
+position and the depth; x/y image gradients of the three means; the albedo;
 the radiance emitted toward the camera along the path (lights seen directly or in mirrors); the
 fraction of samples that found a vertex. A pixel is valid when its centre sample found one.
 
 That is 24 of the 26 geometric channels; the last two (x/y gradients of the mean radiance over all
 blocks) depend on the sample buffer and are stored with each buffer.
+
+Gradients are per unit of normalized image coordinate, not per pixel: central differences times
+the film width W (``GRADIENT_UNIT``), i.e. d/d(x / W) and d/d(y / W), the same unit on both axes.
+A per-pixel difference shrinks with the pixel footprint, so the same surface seen by films of
+different widths (training crops and evaluation images differ) would give the network inputs
+apart by the ratio of the widths; per normalized coordinate they agree on smooth surfaces. Across
+a discontinuity (a silhouette, a crease) the difference is a jump at any resolution, so there the
+normalized value grows with W. The variances over sub-pixel samples still scale with the
+footprint: they measure it.
 """
 
 from __future__ import annotations
@@ -26,6 +35,8 @@ G_LAYERS: dict[str, str] = {
     "position": "XYZ", "position_var": "Y", "position_dx": "XYZ", "position_dy": "XYZ",
     "depth": "Y", "depth_var": "Y", "depth_grad": "XY",
 }
+GRADIENT_UNIT = "image_width"
+"""Gradient layers are differences per pixel times the film width (see the module docstring)."""
 EXTRA_LAYERS: dict[str, str] = {"albedo": "RGB", "emitted": "RGB", "valid_fraction": "Y",
                                 "mask": "Y"}
 
@@ -49,16 +60,20 @@ def _stats(values: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mean, var.mean(-1)
 
 
-def _grads(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def image_gradients(img: np.ndarray, film_width: int) -> tuple[np.ndarray, np.ndarray]:
+    """x and y gradients of (H, W, ...) ``img`` per unit of normalized image coordinate:
+    central differences (one-sided at the crop's edges) times ``film_width``; zero for a crop
+    thinner than 2 pixels."""
     if img.shape[0] < 2 or img.shape[1] < 2:
         z = np.zeros_like(img)
         return z, z
     gy, gx = np.gradient(img, axis=(0, 1))
-    return gx, gy
+    return gx * film_width, gy * film_width
 
 
 def crop_features(mi: Any, scene: Any, x0: int, y0: int, size_x: int, size_y: int,
                   spp: int, rng: np.random.Generator, seed: int, max_chain: int) -> CropFeatures:
+    film_width = int(scene.sensors()[0].film().size()[0])
     ys, xs = np.mgrid[y0:y0 + size_y, x0:x0 + size_x]
     px = np.stack([xs.ravel(), ys.ravel()], -1).astype(np.float64)  # (P, 2)
     jitter = rng.random((px.shape[0], spp, 2))
@@ -80,11 +95,11 @@ def crop_features(mi: Any, scene: Any, x0: int, y0: int, size_x: int, size_y: in
 
     normal, position, depth = img(nrm), img(pos), img(dep)
     layers: dict[str, np.ndarray] = {"normal": normal, "normal_var": img(nvar)[..., 0]}
-    layers["normal_dx"], layers["normal_dy"] = _grads(normal)
+    layers["normal_dx"], layers["normal_dy"] = image_gradients(normal, film_width)
     layers["position"], layers["position_var"] = position, img(pvar)[..., 0]
-    layers["position_dx"], layers["position_dy"] = _grads(position)
+    layers["position_dx"], layers["position_dy"] = image_gradients(position, film_width)
     layers["depth"], layers["depth_var"] = depth[..., 0], img(dvar)[..., 0]
-    gx, gy = _grads(depth)
+    gx, gy = image_gradients(depth, film_width)
     layers["depth_grad"] = np.concatenate([gx, gy], -1)
     valid = ok[:, 0].reshape(size_y, size_x)
     layers["albedo"] = img(alb)

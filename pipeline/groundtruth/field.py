@@ -122,3 +122,81 @@ def block_means(values: np.ndarray, depth: int) -> np.ndarray:
         return values.reshape(values.shape[0], n, f, n, f, *values.shape[3:]).mean(axis=(2, 4))
     r = n // g
     return np.repeat(np.repeat(values, r, axis=1), r, axis=2)
+
+
+REL_ERROR_EDGES = np.concatenate([[0.0], 10.0 ** ((np.arange(-100, 62) - 0.5) / 20), [np.inf]])
+"""Bin edges of the relative-error histograms (``gt_error_by_depth``): 20 bins per decade centred
+on 10^(k / 20) for k = -100..60 (so r = 1, one of two samples non-zero, is a centre), below them
+[0, 10^-5.025), above [10^3.025, inf). Fixed, so histograms of many tasks add up."""
+
+
+def _block_stats(lum: np.ndarray, stderr: np.ndarray, depth: int
+                 ) -> tuple[np.ndarray, np.ndarray, int]:
+    """Per pixel and depth-``depth`` block: luminance mean, its standard error, and the depth it
+    is really computed at (the grid's, for blocks finer than a cell)."""
+    g = lum.shape[1]
+    n = min(4 ** int(depth), g)
+    f = g // n
+    shape = (lum.shape[0], n, f, n, f)
+    value = lum.reshape(shape).mean(axis=(2, 4), dtype=np.float64)
+    se = np.sqrt((stderr.astype(np.float64) ** 2).reshape(shape).sum(axis=(2, 4))) / (f * f)
+    return value, se, int(round(np.log(n) / np.log(4)))
+
+
+def gt_error_by_depth(values: np.ndarray, stderr: np.ndarray, depths: list[int]
+                      ) -> dict[str, dict]:
+    """The GT's relative error per block depth: for every pixel and every depth-d block whose
+    GT luminance is positive, r = (standard error of the block's luminance mean) / (its mean).
+
+    A block of depth <= the grid's averages its cells, whose errors are independent: its standard
+    error is sqrt(sum of the cells' squared errors) / cells. A block finer than a cell takes the
+    cell's value (DESIGN.md section 3), so its r is the cell's (``of_depth`` says which depth the
+    numbers really are; the error of that approximation is not in them). Per depth: the number of
+    blocks with a positive value (``blocks``) and without (``zero_blocks``, not in the
+    statistics), the median and 90th percentile of r over blocks, the luminance-weighted mean of r
+    over blocks (sum of standard errors / sum of values, all blocks of a depth having the same
+    area), its two sums, and a histogram of r over ``REL_ERROR_EDGES`` (for merging tasks).
+    """
+    lum = (values @ LUMINANCE.astype(np.float32)).astype(np.float32)
+    out: dict[str, dict] = {}
+    for d in depths:
+        value, se, of = _block_stats(lum, stderr, d)
+        pos = value > 0
+        r = se[pos] / value[pos]
+        sum_se, sum_v = float(se[pos].sum()), float(value[pos].sum())
+        out[str(d)] = {
+            "of_depth": of, "blocks": int(pos.sum()), "zero_blocks": int((~pos).sum()),
+            "median": float(np.median(r)) if r.size else None,
+            "p90": float(np.percentile(r, 90)) if r.size else None,
+            "weighted_mean": sum_se / sum_v if sum_v > 0 else None,
+            "sum_stderr": sum_se, "sum_value": sum_v,
+            "histogram": np.histogram(r, REL_ERROR_EDGES)[0].astype(int).tolist()}
+    return out
+
+
+def merge_error_by_depth(parts: list[dict[str, dict]]) -> dict[str, dict]:
+    """``gt_error_by_depth`` of many tasks combined: counts, sums and histograms add; the
+    weighted mean is exact; the median and p90 come from the merged histogram (the geometric
+    centre of the bin they fall in: within 6 % at 20 bins per decade; 0 for the lowest bin)."""
+    out: dict[str, dict] = {}
+    for d in sorted({d for p in parts for d in p}, key=int):
+        ps = [p[d] for p in parts if d in p]
+        hist = np.sum([p["histogram"] for p in ps], axis=0)
+        blocks = int(sum(p["blocks"] for p in ps))
+        sum_se, sum_v = sum(p["sum_stderr"] for p in ps), sum(p["sum_value"] for p in ps)
+        out[d] = {"of_depth": ps[0]["of_depth"], "blocks": blocks,
+                  "zero_blocks": int(sum(p["zero_blocks"] for p in ps)),
+                  "median": _hist_quantile(hist, 0.5), "p90": _hist_quantile(hist, 0.9),
+                  "weighted_mean": sum_se / sum_v if sum_v > 0 else None}
+    return out
+
+
+def _hist_quantile(hist: np.ndarray, q: float) -> float | None:
+    total = int(hist.sum())
+    if total == 0:
+        return None
+    i = int(np.searchsorted(np.cumsum(hist), q * total, side="left"))
+    lo, hi = REL_ERROR_EDGES[i], REL_ERROR_EDGES[i + 1]
+    if lo == 0:
+        return 0.0
+    return float(lo) if not np.isfinite(hi) else float(np.sqrt(lo * hi))

@@ -6,6 +6,8 @@ arrive; values follow the paper (section 6) and DESIGN.md sections 3-6.
 
 from __future__ import annotations
 
+import os.path
+import re
 from pathlib import Path
 from typing import Literal
 
@@ -224,6 +226,62 @@ def scene_entry_name(e: BaseSceneEntry) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "-" for c in stem) or "scene"
 
 
+SPLITS = ("train", "validation", "test")
+"""The dataset splits, in the order the dataset card lists them."""
+SplitName = Literal["train", "validation", "test"]
+
+
+class SplitsConfig(Section):
+    """Which base scenes' crops are for training, validation and testing.
+
+    Names are base scene names as task ids spell them (``scene_entry_name``: the entry's ``name``,
+    or the built-in name, or the file's stem). A base scene listed nowhere is **train**. All
+    variants and crops of a base scene share its split, so no scene is seen in two of them.
+    """
+
+    train: list[str] = Field([], description="Base scenes for training (base scenes not listed "
+                             "in any split are train too).")
+    validation: list[str] = Field([], description="Base scenes held out for model selection "
+                                  "(may be empty).")
+    test: list[str] = Field([], description="Base scenes held out for testing; every base "
+                            "scene eval.scenes renders must be here or in validation.")
+
+    @model_validator(mode="after")
+    def _disjoint(self) -> SplitsConfig:
+        seen: dict[str, str] = {}
+        for split in SPLITS:
+            for name in getattr(self, split):
+                if name in seen:
+                    where = (f"twice in {split}" if seen[name] == split
+                             else f"in both {seen[name]} and {split}")
+                    raise ValueError(f"base scene {name!r} is listed {where}")
+                seen[name] = split
+        return self
+
+    def split_of(self, base: str) -> SplitName:
+        """The split of base scene ``base`` (train where it is not listed)."""
+        for split in ("validation", "test"):
+            if base in getattr(self, split):
+                return split  # type: ignore[return-value]
+        return "train"
+
+
+def eval_base_scene(entry: str, scenes: list[BaseSceneEntry]) -> str | None:
+    """The base scene (its ``scene_entry_name``) an ``eval.scenes`` entry renders, or None.
+
+    A scenegen task id (``N.base``, ``N.vKKK``) belongs to base scene N; a file path or built-in
+    name belongs to the entry whose ``base`` is the same path (compared after normalizing, both
+    relative to the manifest's folder)."""
+    for e in scenes:
+        name = scene_entry_name(e)
+        if entry == f"{name}.base" or re.fullmatch(rf"{re.escape(name)}\.v\d+", entry):
+            return name
+    for e in scenes:
+        if os.path.normpath(entry) == os.path.normpath(e.base):
+            return scene_entry_name(e)
+    return None
+
+
 class GroundtruthConfig(Section):
     crop_size: int = Field(25, ge=1, le=1024, description="Side of the square image crops a "
                            "task computes (pixels); paper tiles are 25.")
@@ -239,15 +297,27 @@ class GroundtruthConfig(Section):
     gt_samples_per_cell: int = Field(2, ge=1, le=1024, description="Stratified samples per "
                                      "GT cell; 2 or more give a per-cell error estimate.")
     samples_per_block: list[int] = Field(
-        [1, 2, 4, 8, 16], min_length=1, description="Sparse sample buffer densities (SPB)."
+        [1, 2, 4, 8, 16], min_length=1, description="Sparse sample buffer densities (SPB), "
+        "nested: the largest is traced once per depth and the spb-k buffer holds the statistics "
+        "of the first k samples of each block."
     )
     block_depths: list[int] = Field(
-        [1, 2, 3, 4, 5], min_length=1, description="Sparse sample buffer resolutions 16^depth."
+        [1, 2, 3, 4, 5], min_length=1, description="Sparse sample buffer resolutions 16^depth: "
+        "every depth from 1 to the deepest (a depth's parents come from the one above)."
     )
     parents_per_tile: int = Field(16, ge=1, le=4096, description="Parent blocks per tile whose "
-                                  "16 children are sampled, where a depth has more parents.")
+                                  "16 children are sampled at each depth. The depth-(d+1) "
+                                  "buffer's parents are drawn among the depth-d blocks the "
+                                  "depth-d buffer sampled (the children of its parents), so "
+                                  "every stored parent has its stored ancestors; all of them "
+                                  "where there are at most this many.")
     parent_uniform_fraction: float = Field(0.25, ge=0, le=1, description="Share of those parents "
-                                           "drawn uniformly; the rest proportional to GT energy.")
+                                           "drawn uniformly; the rest proportional to the tile's "
+                                           "energy in the depth-d buffer's sample means (never "
+                                           "the GT, which is the training target).")
+    splits: SplitsConfig = Field(default_factory=SplitsConfig, description="Train / validation "
+                                 "/ test assignment of base scenes, e.g. {train: [box-room], "
+                                 "test: [slit-room]}; unlisted base scenes are train.")
     store: Literal["log-half", "float32"] = Field(
         "log-half", description="GT field encoding: float16 of log1p(value / per-pixel scale) "
         "(half the disk; <= 1 % relative error from 1e-4 to 1e8 times the scale), or float32.")
@@ -268,6 +338,14 @@ class GroundtruthConfig(Section):
         if any(x < 1 for x in v) or len(set(v)) != len(v):
             raise ValueError(f"must be distinct integers >= 1, got {v}")
         return sorted(v)
+
+    @field_validator("block_depths")
+    @classmethod
+    def _contiguous(cls, v: list[int]) -> list[int]:
+        if sorted(v) != list(range(1, len(v) + 1)):
+            raise ValueError(f"must be 1, 2, ..., D (each depth's parents are drawn from the "
+                             f"previous depth's buffer), got {v}")
+        return v
 
 
 class RNetworkConfig(Section):
@@ -291,6 +369,10 @@ class QNetworkConfig(Section):
     gamma: float = Field(0.5, gt=0, lt=1, description="Discount of the two-step target.")
     epsilon: float = Field(0.01, ge=0, le=1, description="Epsilon-greedy exploration (Alg. 1).")
     learning_rate: float = Field(1e-4, gt=0, description="Adam learning rate (section 6.1).")
+
+
+R_KINDS = ("image-direction", "image", "direction", "direction-image")
+"""The R-network of Fig. 5 (image-direction) and its three alternatives of section 4.2."""
 
 
 class NetworksConfig(Section):
@@ -374,6 +456,27 @@ class EvalConfig(Section):
         return v
 
 
+class TrainRConfig(Section):
+    networks: list[Literal["image-direction", "image", "direction", "direction-image"]] = Field(
+        list(R_KINDS), min_length=1, description="The R-networks to train and compare (Fig. 7): "
+        "image-direction (Fig. 5) and the alternatives of section 4.2.")
+    steps: int = Field(20000, ge=1, description="Adam steps per network.")
+    batch_size: int = Field(8, ge=1, le=4096, description="Examples per step; an example is one "
+                            "crop's image-space maps for one buffer and parent slot.")
+    loss: Literal["l2", "log-l2"] = Field("l2", description="l2 on radiance over the tile's "
+                                          "scale (unbiased under zero-mean GT noise), or "
+                                          "log-l2 (biased; kept as the counter-example).")
+    augment: bool = Field(True, description="Random image flips (gradient signs follow) and "
+                          "RGB permutations: radiance stays physically valid.")
+    checkpoint_every: int = Field(200, ge=1, description="Steps between checkpoints in the "
+                                  "task's work folder (a kill resumes from the last).")
+    log_every: int = Field(20, ge=1, description="Steps between TensorBoard scalars.")
+    cached_crops: int = Field(64, ge=1, description="Prepared crops held in memory while "
+                              "training (the rest are read from disk as batches need them).")
+    threads: int | None = Field(None, ge=1, description="torch CPU threads per task (None: "
+                                "the cores of the task's worker, cores / workers).")
+
+
 class Manifest(Section):
     name: str = Field(
         ...,
@@ -397,6 +500,8 @@ class Manifest(Section):
     networks: NetworksConfig = Field(
         default_factory=NetworksConfig, description="Network sizes and optimizer settings."
     )
+    train_r: TrainRConfig = Field(default_factory=TrainRConfig, description="Training and "
+                                  "comparison of the R-networks.")
     eval: EvalConfig = Field(default_factory=EvalConfig, description="Test scenes, budgets "
                              "and methods of the evaluation.")
     _source_dir: Path | None = PrivateAttr(default=None)
@@ -408,6 +513,29 @@ class Manifest(Section):
         if path.is_absolute() or self._source_dir is None:
             return path
         return self._source_dir / path
+
+    @model_validator(mode="after")
+    def _splits_known_and_eval_held_out(self) -> Manifest:
+        names = [scene_entry_name(e) for e in self.scenegen.scenes]
+        splits = self.groundtruth.splits
+        for split in SPLITS:
+            unknown = [n for n in getattr(splits, split) if n not in names]
+            if unknown:
+                raise ValueError(
+                    f"groundtruth.splits.{split}: unknown base scene(s) {unknown} (the base "
+                    f"scenes of scenegen.scenes: {', '.join(names) or 'none'})")
+        leaks = {}
+        for entry in self.eval.scenes:
+            base = eval_base_scene(entry, self.scenegen.scenes)
+            if base is not None and splits.split_of(base) == "train":
+                leaks[entry] = base
+        if leaks:
+            bases = sorted(set(leaks.values()))
+            raise ValueError(
+                f"eval.scenes {list(leaks)}: their base scene(s) {bases} are in the train split "
+                f"of groundtruth.splits (unlisted base scenes are train); list them under test "
+                f"or validation")
+        return self
 
     @model_validator(mode="after")
     def _depths_within_hierarchy(self) -> Manifest:

@@ -355,7 +355,7 @@ def test_uncovered_hemisphere_cells_are_zero(corner_run):
 # 5: a renderer NaN fails the task, nothing is written -----------------------------------------
 
 @pytest.mark.parametrize(("where", "bad"), [("trace_fields", float("nan")),
-                                            ("trace_buffer", float("inf"))])
+                                            ("trace_buffers", float("inf"))])
 def test_renderer_non_finite_fails_the_task(corner_run, tmp_path, monkeypatch, where, bad):
     from pipeline.render.tracer import IncidentRadianceTracer
 
@@ -428,8 +428,12 @@ def test_emitter_and_background_only_crops(mi, tmp_path):
     assert card["tasks"] == 2 and card["valid_pixels"] == 0
     assert card["rays"]["gt"] == 0 and card["rays"]["buffers"] == 0
     assert card["scenes"] == {
-        s: {"crops": 1, "valid_pixels": 0, "median_rel_stderr_irradiance": None}
+        s: {"split": "train", "crops": 1, "valid_pixels": 0,
+            "median_rel_stderr_irradiance": None}
         for s in ("background", "emitter")}
+    # No block to measure the GT's error on: every depth says so (no numbers).
+    for e in card["gt_rel_stderr_by_depth"].values():
+        assert e["blocks"] == 0 and e["median"] is None and e["weighted_mean"] is None
     assert "tasks (variant x crop): 2, valid pixels: 0" in (
         root / "groundtruth" / "card.md").read_text()
 

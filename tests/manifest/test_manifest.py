@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from pipeline.errors import InputError
-from pipeline.manifest import load_manifest
+from pipeline.manifest import load_manifest, parse_manifest
+from pipeline.manifest.schema import eval_base_scene
 from pipeline.seeds import task_rng, task_seed_sequence, uint32_seed
 
 
@@ -56,7 +58,63 @@ CASES = [
      "intensity_log10: the range [2.0, 1.0] is empty"),
     ("name: x\nseed: 1\nscenegen:\n  randomize:\n    textures: {patterns: [plaid]}\n",
      "scenegen.randomize.textures.patterns.0 = 'plaid'"),
+    ("name: x\nseed: 1\ngroundtruth:\n  block_depths: [1, 3]\n", "must be 1, 2, ..., D"),
 ]
+
+ROOT = Path(__file__).resolve().parents[2]
+SCENES = ("scenegen:\n  scenes:\n    - {base: box-room, variants: 1}\n"
+          "    - {base: slit-room, variants: 1}\n    - {base: x/y/scene.xml, variants: 1}\n")
+SPLIT_CASES = [
+    ("groundtruth:\n  splits: {train: [box-room], test: [box-room]}\n",
+     "groundtruth.splits: base scene 'box-room' is listed in both train and test"),
+    ("groundtruth:\n  splits: {validation: [slit-room, slit-room]}\n",
+     "base scene 'slit-room' is listed twice in validation"),
+    ("groundtruth:\n  splits: {test: [slit-rom]}\n",
+     "groundtruth.splits.test: unknown base scene(s) ['slit-rom'] (the base scenes of "
+     "scenegen.scenes: box-room, slit-room, y)"),
+    ("groundtruth:\n  splits: {holdout: [box-room]}\n", "groundtruth.splits.holdout: unknown key"),
+    # Eval scenes may never be trained on: listed in train, or not listed (train by default).
+    ("groundtruth:\n  splits: {train: [slit-room]}\neval:\n  scenes: [slit-room.v000]\n",
+     "eval.scenes ['slit-room.v000']: their base scene(s) ['slit-room'] are in the train split"),
+    ("eval:\n  scenes: [box-room.base, slit-room.v003, cornell-box]\n",
+     "eval.scenes ['box-room.base', 'slit-room.v003']: their base scene(s) ['box-room', "
+     "'slit-room'] are in the train split"),
+    ("groundtruth:\n  splits: {test: [box-room, slit-room]}\neval:\n  scenes: [./x/y/scene.xml]\n",
+     "eval.scenes ['./x/y/scene.xml']: their base scene(s) ['y'] are in the train split"),
+]
+
+
+@pytest.mark.parametrize(("text", "expected"), SPLIT_CASES)
+def test_split_errors_are_one_line_exit_2(tmp_path, repo_root, text, expected):
+    path = tmp_path / "bad.yaml"
+    path.write_text("name: x\nseed: 1\n" + SCENES + text)
+    with pytest.raises(InputError) as e:
+        load_manifest(path)
+    assert expected in str(e.value) and "\n" not in str(e.value)
+    r = subprocess.run([sys.executable, "-m", "pipeline", "validate", "--manifest", str(path)],
+                       capture_output=True, text=True, cwd=repo_root)
+    assert r.returncode == 2 and r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and expected in lines[0] and "Traceback" not in r.stderr
+
+
+def test_splits_assign_base_scenes():
+    m = parse_manifest({
+        "name": "x", "seed": 1,
+        "scenegen": {"scenes": [{"base": b, "variants": 1} for b in
+                                ("box-room", "slit-room", "stairs")]},
+        "groundtruth": {"splits": {"validation": ["stairs"], "test": ["slit-room"]}},
+        "eval": {"scenes": ["slit-room.v000", "stairs.base", "cornell-box"]}})
+    s = m.groundtruth.splits
+    assert [s.split_of(n) for n in ("box-room", "slit-room", "stairs")] == [
+        "train", "test", "validation"]
+    assert eval_base_scene("slit-room.v012", m.scenegen.scenes) == "slit-room"
+    assert eval_base_scene("cornell-box", m.scenegen.scenes) is None
+    assert eval_base_scene("slit-room.v0x", m.scenegen.scenes) is None
+    # The shipped smoke manifest: slit-room (eval's scene) is test, box-room train.
+    smoke = load_manifest(ROOT / "manifests" / "smoke.yaml")
+    assert smoke.groundtruth.splits.split_of("slit-room") == "test"
+    assert smoke.groundtruth.splits.split_of("box-room") == "train"
 
 
 @pytest.mark.parametrize(("text", "expected"), CASES)

@@ -1,0 +1,69 @@
+# The CPU manifest: a dataset and the image-direction R-network sized for one 2-core machine
+# (about 3 hours in all: scenegen + groundtruth about 1 hour, train_r about 1.5 hours).
+# Fields are documented in pipeline/manifest/schema.py; the sizing is in docs/train_r.md.
+name: cpu
+seed: 4242
+
+render:
+  variant: llvm_ad_rgb
+  max_depth: 6
+  rays_per_batch: 1048576
+
+runner:
+  tasks_per_worker: 4
+
+hierarchy:
+  tile_size: 25
+  initial_depth: 1
+  max_depth: 3
+  max_samples_per_block: 16
+  max_actions: 40
+
+scenegen:
+  image_width: 128
+  image_height: 128
+  preview_spp: 8
+  max_tries: 6
+  black_threshold: 1.0e-6
+  scenes:                   # 10 procedural base scenes x 4 variants
+    - {base: half-open-door, variants: 4}
+    - {base: sunlit-opening, variants: 4}
+    - {base: shaded-lamp, variants: 4}
+    - {base: cove-light, variants: 4}
+    - {base: stairs, variants: 4}
+    - {base: tiny-sphere-light, variants: 4}
+    - {base: sunny-objects, variants: 4}
+    - {base: textured-room, variants: 4}
+    - {base: box-room, variants: 4}
+    - {base: slit-room, variants: 4}
+
+groundtruth:
+  crop_size: 25             # one 25 x 25 tile per crop
+  crops_per_variant: 2
+  feature_spp: 8
+  gt_resolution: 64         # depth 3: the deepest buffer's blocks are GT cells
+  gt_samples_per_cell: 2
+  samples_per_block: [1, 2, 4, 8, 16]
+  block_depths: [1, 2, 3]
+  parents_per_tile: 16
+  splits:
+    validation: [cove-light]
+    test: [slit-room, stairs]
+
+networks:
+  r:                        # Fig. 5's layout, narrower and shallower for the CPU
+    image_layers: 4
+    image_kernels: 48
+    image_kernel_size: 5
+    block_features: 8
+    direction_layers: 2
+    direction_kernels: 32
+    direction_kernel_size: 3
+    learning_rate: 1.0e-4
+
+train_r:
+  networks: [image-direction]
+  steps: 12000
+  batch_size: 8
+  checkpoint_every: 500
+  log_every: 50

@@ -1,0 +1,85 @@
+"""``bench reconstruct``: does a trained R-network hold on a scene it has never seen?
+
+The checkpoint is a train_r task folder; its run's ``manifest.resolved.yaml`` gives the dataset
+settings it was trained under. The user's scene (Mitsuba 3 XML, legacy 0.6 XML or USD) goes
+through the scenegen and groundtruth stages under those settings (no randomization, the film at
+``--width``), into ``--out``; each crop's GT fields and sparse buffers are then reconstructed with
+the checkpoint and scored like the train_r test split (``train_r.evaluate``). Per samples per
+block: the network's and the raw means' block rMSE (over the depths) and their ratio;
+``ratio`` is the worst of those ratios (below 1: the network beats the raw means everywhere).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from pipeline.errors import InputError
+
+NO_RANDOMIZE = {"camera": None, "lights": None, "materials": None, "textures": None}
+
+
+def _manifest(checkpoint: Path, scene: Path, width: int, crops: int) -> Any:
+    import yaml
+
+    from pipeline.manifest import parse_manifest
+
+    resolved = checkpoint.parent.parent / "manifest.resolved.yaml"
+    if not resolved.is_file():
+        raise InputError(f"{checkpoint}: not a train_r task folder of a run (no "
+                         f"{resolved.name} two folders up)")
+    doc = yaml.safe_load(resolved.read_text())
+    doc["name"] = f"reconstruct-{scene.stem}"
+    sg = doc["scenegen"]
+    sg.update({"image_width": width, "image_height": width,
+               "scenes": [{"base": str(scene.resolve()), "name": "scene", "variants": 1,
+                           "randomize": NO_RANDOMIZE, "allow_missing_textures": True}]})
+    doc["groundtruth"].update({"crops_per_variant": crops,
+                               "splits": {"train": [], "validation": [], "test": []}})
+    doc["eval"] = {"scenes": []}
+    return parse_manifest(doc, str(resolved))
+
+
+def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path, *,
+                      width: int = 128, crops: int = 3, device: str = "cpu") -> dict[str, Any]:
+    import numpy as np
+
+    from pipeline.groundtruth.stage import GroundtruthStage
+    from pipeline.networks import load_weights
+    from pipeline.runner import SerialExecutor, StageOutputs, run_stage
+    from pipeline.scenegen.stage import ScenegenStage
+    from pipeline.train_r import WEIGHTS
+    from pipeline.train_r.evaluate import evaluate
+    from pipeline.train_r.train import Normalization, prepare
+
+    checkpoint, scene, out = Path(checkpoint), Path(scene), Path(out)
+    if not (checkpoint / WEIGHTS).is_file():
+        raise InputError(f"{checkpoint}: no {WEIGHTS} (expected a train_r task folder)")
+    if not scene.is_file():
+        raise InputError(f"{scene}: no such scene file")
+    manifest = _manifest(checkpoint, scene, width, crops)
+    for stage in (ScenegenStage(), GroundtruthStage()):
+        rep = run_stage(stage, manifest, out, SerialExecutor(), progress=False)
+        if rep.failed:
+            raise InputError(f"{scene}: {stage.name} failed: {next(iter(rep.failed.values()))}")
+    folders = sorted(StageOutputs.load(out, "groundtruth").tasks.values())
+    files = prepare(folders, out / "prepared")
+    net, meta = load_weights(checkpoint / WEIGHTS, device=device)
+    norm = Normalization.from_json(meta["normalization"])
+    scores = {"network": evaluate(net, norm, files, device), "raw": evaluate(None, None, files)}
+    per_spb: dict[int, dict[str, float]] = {}
+    for who, s in scores.items():
+        for e in s["errors"]:
+            d = per_spb.setdefault(e["spb"], {"network": 0.0, "raw": 0.0, "pixels": 0})
+            d[who] += e["block_rmse"] * e["pixels"]
+            if who == "raw":
+                d["pixels"] += e["pixels"]
+    rows = {spb: {"network_block_rmse": d["network"] / max(d["pixels"], 1),
+                  "raw_block_rmse": d["raw"] / max(d["pixels"], 1)} for spb, d in
+            sorted(per_spb.items())}
+    for r in rows.values():
+        r["ratio"] = r["network_block_rmse"] / max(r["raw_block_rmse"], 1e-300)
+    return {"checkpoint": str(checkpoint), "scene": str(scene), "kind": meta["network"]["kind"],
+            "crops": len(files), "width": width, "spb": rows,
+            "ratio": float(np.max([r["ratio"] for r in rows.values()])),
+            "inference_s_per_megapixel": scores["network"]["inference_s_per_megapixel"]}

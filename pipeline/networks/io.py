@@ -1,0 +1,94 @@
+"""Save and load R-network weights in formats that load without running code (DESIGN.md 5).
+
+Weights go to a safetensors file, with the metadata as JSON in its header (key ``irfield``), when
+the ``safetensors`` package is importable; otherwise to ``torch.save(state_dict)``, read back with
+``torch.load(weights_only=True)`` (which refuses pickled code), and the metadata to a sibling JSON
+file (``<path>.json``). ``load_weights`` tells the two apart by the file's first bytes, so either
+loads wherever the package is present.
+
+The stored metadata is the caller's dict (normalization, training provenance, ...) plus the key
+``network``: kind, ``RNetworkConfig`` and input widths, from which ``load_weights`` rebuilds the
+network before loading the weights.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from pipeline.manifest.schema import RNetworkConfig
+from pipeline.networks.rnet import RNetwork, make_r_network
+
+try:
+    import safetensors.torch as _st
+except ImportError:  # pragma: no cover - safetensors is a dependency; this is the fallback
+    _st = None
+
+META_KEY = "irfield"
+NETWORK_KEY = "network"
+_ZIP_MAGIC = b"PK\x03\x04"  # torch.save's zip format
+
+
+def _sidecar(path: Path) -> Path:
+    return path.with_name(path.name + ".json")
+
+
+def network_meta(net: RNetwork) -> dict[str, Any]:
+    """What rebuilds ``net``: kind, config, input widths (JSON-serializable)."""
+    return {"kind": net.kind, "config": net.cfg.model_dump(mode="json"),
+            "g_channels": net.g_channels, "r_channels": net.r_channels}
+
+
+def save_weights(path: str | Path, net: RNetwork, meta: dict[str, Any],
+                 use_safetensors: bool | None = None) -> None:
+    """Write ``net``'s weights and ``meta`` (JSON-serializable) to ``path``.
+
+    ``use_safetensors``: None uses it where importable; False forces the torch fallback.
+    """
+    if NETWORK_KEY in meta:
+        raise ValueError(f"meta key {NETWORK_KEY!r} is reserved (the network description)")
+    path = Path(path)
+    full = {**meta, NETWORK_KEY: network_meta(net)}
+    text = json.dumps(full, sort_keys=True)
+    state = {k: v.detach().to("cpu").contiguous() for k, v in net.state_dict().items()}
+    use = _st is not None if use_safetensors is None else use_safetensors
+    if use:
+        if _st is None:
+            raise RuntimeError("safetensors is not installed")
+        _st.save_file(state, str(path), metadata={META_KEY: text})
+        _sidecar(path).unlink(missing_ok=True)  # a stale fallback sidecar would mislead
+    else:
+        torch.save(state, path)
+        _sidecar(path).write_text(text + "\n")
+
+
+def _read(path: Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    with path.open("rb") as f:
+        head = f.read(4)
+    if head == _ZIP_MAGIC:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        return state, json.loads(_sidecar(path).read_text())
+    if _st is None:
+        raise RuntimeError(f"{path} is a safetensors file and safetensors is not installed")
+    from safetensors import safe_open
+
+    with safe_open(str(path), framework="pt") as f:
+        header = f.metadata() or {}
+    if META_KEY not in header:
+        raise ValueError(f"{path}: no {META_KEY!r} metadata (not written by save_weights)")
+    return _st.load_file(str(path)), json.loads(header[META_KEY])
+
+
+def load_weights(path: str | Path,
+                 device: torch.device | str = "cpu") -> tuple[RNetwork, dict[str, Any]]:
+    """The network saved at ``path`` (rebuilt from its metadata, weights loaded, eval mode, on
+    ``device``) and the stored metadata (the caller's dict plus ``network``)."""
+    state, meta = _read(Path(path))
+    spec = meta[NETWORK_KEY]
+    net = make_r_network(RNetworkConfig(**spec["config"]), spec["kind"], int(spec["g_channels"]),
+                         int(spec["r_channels"]))
+    net.load_state_dict(state, strict=True)
+    return net.to(device).eval(), meta

@@ -1,0 +1,106 @@
+"""The comparison of Fig. 7 on the test split: block and irradiance errors, inference time.
+
+For every test example (a buffer and parent slot of a crop) the network's 16 child values are
+compared with the GT child means, per pixel, in the tile's normalized units (``examples``), so a
+bright and a dark tile weigh alike:
+
+- **block rMSE**: the relative squared error of each child, ``(x_jc - y_jc)^2 / (y_jc^2 + EPS)``
+  (the image metric of eval, per block), averaged over children, channels and pixels;
+- **irradiance rMSE**: the same for the parent's integral (the mean of its children: at depth 1
+  the pixel's irradiance over pi), ``(mean_j x - mean_j y)^2 / ((mean_j y)^2 + EPS)``.
+
+Both are grouped by (samples per block, depth). The raw sample means (``raw``, the no-network
+baseline) are scored the same way. The GT is itself an estimate, so both include its noise; the
+dataset card states that noise per depth.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from pipeline.train_r.examples import CropExamples
+from pipeline.train_r.train import Normalization
+
+EPS = 0.01
+"""In normalized units (a tile's mean sample luminance is 1): dark blocks count in absolute
+terms, as dark pixels do in eval's rMSE."""
+
+
+def raw_means(ex: CropExamples) -> np.ndarray:
+    """The sample means of the children, normalized like the targets (N, 16, 3, H, W)."""
+    return np.expm1(ex.r[:, :, :3])
+
+
+@torch.no_grad()
+def predict(net: torch.nn.Module, norm: Normalization, ex: CropExamples, device: str = "cpu",
+            batch: int = 16) -> tuple[np.ndarray, float]:
+    """The network's child values for every example of a crop, and the seconds it took."""
+    net.eval()
+    out, t = [], 0.0
+    for i in range(0, len(ex.wrap), batch):
+        sl = slice(i, i + batch)
+        g = torch.as_tensor(ex.g[sl], device=device)
+        r = torch.as_tensor(ex.r[sl], device=device)
+        w = torch.as_tensor(ex.wrap[sl], device=device)
+        t0 = time.perf_counter()
+        y = net(norm.apply(g), r, w)
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        t += time.perf_counter() - t0
+        out.append(y.cpu().numpy())
+    return np.concatenate(out), t
+
+
+def errors(pred: np.ndarray, ex: CropExamples) -> tuple[np.ndarray, np.ndarray]:
+    """Per example and pixel: (block rMSE, irradiance rMSE), each (N, H, W)."""
+    y = ex.target.astype(np.float64)
+    x = pred.astype(np.float64)
+    block = ((x - y) ** 2 / (y ** 2 + EPS)).mean((1, 2))
+    xi, yi = x.mean(1), y.mean(1)  # (N, 3, H, W)
+    irr = ((xi - yi) ** 2 / (yi ** 2 + EPS)).mean(1)
+    return block, irr
+
+
+class Scores:
+    """Sums of errors per (spb, depth), over masked pixels."""
+
+    def __init__(self) -> None:
+        self.sums: dict[tuple[int, int], np.ndarray] = defaultdict(lambda: np.zeros(3))
+
+    def add(self, pred: np.ndarray, ex: CropExamples) -> None:
+        block, irr = errors(pred, ex)
+        for e in range(len(ex.wrap)):
+            m = ex.mask[e]
+            key = (int(ex.spb[e]), int(ex.depth[e]))
+            self.sums[key] += [block[e][m].sum(), irr[e][m].sum(), m.sum()]
+
+    def table(self) -> list[dict[str, Any]]:
+        return [{"spb": s, "depth": d, "block_rmse": float(v[0] / max(v[2], 1)),
+                 "irradiance_rmse": float(v[1] / max(v[2], 1)), "pixels": int(v[2])}
+                for (s, d), v in sorted(self.sums.items())]
+
+
+def evaluate(net: torch.nn.Module | None, norm: Normalization | None, files: list[Path],
+             device: str = "cpu") -> dict[str, Any]:
+    """Scores of ``net`` (None: the raw means) over the prepared test ``files``, with the
+    network's inference time per megapixel (one parent's 16 children per pixel)."""
+    scores, seconds, pixels = Scores(), 0.0, 0
+    for f in files:
+        ex = CropExamples.load(f)
+        if net is None:
+            pred = raw_means(ex)
+        else:
+            pred, t = predict(net, norm, ex, device)
+            seconds += t
+            pixels += int(np.prod(ex.mask.shape))
+        scores.add(pred, ex)
+    out: dict[str, Any] = {"errors": scores.table()}
+    if net is not None:
+        out["inference_s_per_megapixel"] = seconds / max(pixels, 1) * 1e6
+    return out

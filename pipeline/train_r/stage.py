@@ -1,0 +1,115 @@
+"""The train_r stage: one task per R-network of ``train_r.networks`` (paper sections 4 and 6.1).
+
+A task prepares the groundtruth crops of the train and test splits into its work folder, trains
+its network there (``train``; checkpoints survive a kill), scores it and the raw sample means on
+the test split (``evaluate``), and publishes::
+
+    weights.safetensors   the network (``networks.io``: loads without running code), with its
+                          kind, configuration and input normalization in the metadata
+    metrics.json          Fig. 7's errors per (spb, depth) for the network and the raw means,
+                          the inference time per megapixel, the training time and steps
+    tensorboard/          the training scalars
+
+``finalize`` writes the comparison of every network (``report``). The report's code is not part
+of the tasks' code version: editing it reruns no training.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from pipeline.errors import InputError
+from pipeline.manifest import Manifest
+from pipeline.runner import Stage, StageOutputs, Task, TaskContext
+from pipeline.storage import atomic_write_json
+
+WEIGHTS = "weights.safetensors"
+METRICS = "metrics.json"
+
+
+def crop_split(manifest: Manifest, folder: Path) -> str:
+    """The split of a groundtruth crop: its record, else the manifest's split of its base."""
+    meta = json.loads((Path(folder) / "meta.json").read_text())
+    if "split" in meta:
+        return str(meta["split"])
+    base = str(meta["variant"]).rsplit(".v", 1)[0]
+    return manifest.groundtruth.splits.split_of(base)
+
+
+class TrainRStage(Stage):
+    name = "train_r"
+    depends_on = ("groundtruth",)
+    code_modules = ("pipeline.train_r.examples", "pipeline.train_r.loss",
+                    "pipeline.train_r.train", "pipeline.train_r.evaluate",
+                    "pipeline.train_r.stage")
+    code_packages = ("pipeline.networks", "pipeline.runner")
+
+    def section(self, manifest: Manifest) -> dict[str, Any]:
+        return {"seed": manifest.seed, "train_r": manifest.train_r.model_dump(mode="json"),
+                "r": manifest.networks.r.model_dump(mode="json")}
+
+    def tasks(self, manifest: Manifest, upstream: Mapping[str, StageOutputs]) -> list[Task]:
+        crops = upstream["groundtruth"].tasks
+        splits = {tid: crop_split(manifest, f) for tid, f in sorted(crops.items())}
+        train = [t for t, s in splits.items() if s == "train"]
+        test = [t for t, s in splits.items() if s == "test"]
+        if not train or not test:
+            raise InputError(f"train_r: the groundtruth has {len(train)} train and {len(test)} "
+                             "test crops; groundtruth.splits must give both at least one")
+        up = {f"{s}/{t}": crops[t] for t, s in splits.items() if s in ("train", "test")}
+        return [Task(kind, {"kind": kind, "train": train, "test": test}, up)
+                for kind in manifest.train_r.networks]
+
+    def run_task(self, ctx: TaskContext) -> None:
+        import torch
+
+        from pipeline.networks.io import save_weights
+        from pipeline.train_r.evaluate import evaluate
+        from pipeline.train_r.train import prepare, train_network
+
+        cfg, rcfg = ctx.manifest.train_r, ctx.manifest.networks.r
+        # One torch thread per core this worker owns: more threads than cores stalls torch's
+        # small convolutions badly on a shared machine.
+        threads = cfg.threads or ctx.threads
+        if threads:
+            torch.set_num_threads(threads)
+        kind = ctx.task.inputs["kind"]
+        work = ctx.work_dir or ctx.out_dir / ".work"
+        folders = {k: Path(v) for k, v in ctx.task.upstream.items()}
+        train_files = prepare([folders[f"train/{t}"] for t in ctx.task.inputs["train"]],
+                              work / "prepared")
+        test_files = prepare([folders[f"test/{t}"] for t in ctx.task.inputs["test"]],
+                             work / "prepared")
+
+        def writer(path: Path) -> Any:
+            from torch.utils.tensorboard import SummaryWriter
+
+            return SummaryWriter(str(path))
+
+        result = train_network(kind, train_files, rcfg, cfg, seed=ctx.seed32("train", kind),
+                               work=work, device=ctx.device, progress=ctx.progress,
+                               writer_factory=writer)
+        meta = {"kind": kind, "config": rcfg.model_dump(mode="json"),
+                "normalization": result.normalization.to_json(), "steps": result.steps}
+        save_weights(ctx.out_dir / WEIGHTS, result.net.cpu(), meta)
+        net_scores = evaluate(result.net.to(ctx.device), result.normalization, test_files,
+                              ctx.device)
+        raw_scores = evaluate(None, None, test_files)
+        atomic_write_json(ctx.out_dir / METRICS, {
+            "kind": kind, "network": net_scores, "raw": raw_scores,
+            "train_seconds": result.seconds, "final_loss": result.final_loss,
+            "steps": result.steps, "device": ctx.device,
+            "train_crops": len(train_files), "test_crops": len(test_files)})
+        if (work / "tensorboard").is_dir():
+            shutil.copytree(work / "tensorboard", ctx.out_dir / "tensorboard")
+
+    def finalize(self, manifest: Manifest, outputs: StageOutputs) -> None:
+        from pipeline.train_r.report import write_report
+
+        metrics = {tid: json.loads((f / METRICS).read_text())
+                   for tid, f in sorted(outputs.tasks.items())}
+        write_report(Path(outputs.root), manifest.name, metrics)

@@ -1,0 +1,218 @@
+"""Training one R-network on the train split, resumably (paper section 6.1, DESIGN.md section 5).
+
+Each crop of the split is prepared once into ``work/prepared/<crop>.npz`` (``examples``); a step
+draws its batch of examples from a generator seeded by (manifest seed, network, step), so the
+batches are a function of the step alone and a run resumed from any checkpoint sees the same
+batches as one that never stopped. Prepared crops are read as batches need them and kept in a
+bounded cache: the split is never all in memory.
+
+A checkpoint (``runner.checkpoint``, every ``checkpoint_every`` steps) holds the network, the
+Adam state, the input normalization, the configuration, the torch RNG state and the step.
+TensorBoard scalars (loss, learning rate, pixels per second) go to ``work/tensorboard``, which
+the task copies into its outputs at the end.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from pipeline.manifest.schema import RNetworkConfig, TrainRConfig
+from pipeline.networks import make_r_network
+from pipeline.runner.checkpoint import load_checkpoint, save_checkpoint
+from pipeline.storage import atomic_write_bytes
+from pipeline.train_r.examples import G_CHANNELS, R_CHANNELS, CropExamples, crop_examples
+from pipeline.train_r.loss import LOSSES
+
+# Channels of G whose sign an image flip reverses: x- and y-gradients (examples.geometry order:
+# normal, normal_var, normal_dx, normal_dy, position, position_var, position_dx, position_dy,
+# depth, depth_var, depth_grad (x, y), then the radiance gradients (x, y)).
+FLIP_X = [4, 5, 6, 14, 15, 16, 22, 24]
+FLIP_Y = [7, 8, 9, 17, 18, 19, 23, 25]
+NORM_CROPS = 16
+
+
+@dataclass(frozen=True)
+class Normalization:
+    """Per-channel standardization of G, measured on the first training crops."""
+
+    mean: np.ndarray
+    std: np.ndarray
+
+    def to_json(self) -> dict[str, list[float]]:
+        return {"mean": self.mean.tolist(), "std": self.std.tolist()}
+
+    @classmethod
+    def from_json(cls, d: dict[str, list[float]]) -> Normalization:
+        return cls(np.asarray(d["mean"], np.float32), np.asarray(d["std"], np.float32))
+
+    def apply(self, g: torch.Tensor) -> torch.Tensor:
+        m = torch.as_tensor(self.mean, device=g.device)[None, :, None, None]
+        s = torch.as_tensor(self.std, device=g.device)[None, :, None, None]
+        return (g - m) / s
+
+
+def prepare(crops: list[Path], folder: Path) -> list[Path]:
+    """Prepared example files of ``crops`` in ``folder`` (made where missing; atomic)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    for c in crops:
+        path = folder / f"{Path(c).name}.npz"
+        if not path.is_file():
+            buf = io.BytesIO()
+            ex = crop_examples(c)
+            np.savez(buf, **{k: getattr(ex, k) for k in ex.__dataclass_fields__})
+            atomic_write_bytes(path, buf.getvalue())
+        out.append(path)
+    return out
+
+
+class ExampleStore:
+    """Random access to the examples of prepared crops, with a bounded cache of crops."""
+
+    def __init__(self, files: list[Path], cached: int) -> None:
+        self.files, self.cached = files, cached
+        self._cache: OrderedDict[int, CropExamples] = OrderedDict()
+        counts = []
+        for f in files:
+            with np.load(f) as z:
+                counts.append(int(z["wrap"].shape[0]))
+        self.index = np.array([(i, j) for i, n in enumerate(counts) for j in range(n)],
+                              np.int64).reshape(-1, 2)
+
+    def crop(self, i: int) -> CropExamples:
+        if i in self._cache:
+            self._cache.move_to_end(i)
+            return self._cache[i]
+        ex = CropExamples.load(self.files[i])
+        self._cache[i] = ex
+        if len(self._cache) > self.cached:
+            self._cache.popitem(last=False)
+        return ex
+
+    def batch(self, picks: np.ndarray) -> dict[str, np.ndarray]:
+        """Stacked arrays of examples ``picks`` (rows of ``index``)."""
+        parts = [(self.crop(int(i)), int(j)) for i, j in self.index[picks]]
+        return {k: np.stack([getattr(c, k)[j] for c, j in parts])
+                for k in ("g", "r", "target", "mask", "wrap")}
+
+
+def measure_normalization(store: ExampleStore) -> Normalization:
+    total = np.zeros(G_CHANNELS)
+    sq = np.zeros(G_CHANNELS)
+    n = 0.0
+    for i in range(min(NORM_CROPS, len(store.files))):
+        ex = store.crop(i)
+        m = ex.mask[:, None]
+        total += (ex.g * m).sum((0, 2, 3))
+        sq += (ex.g.astype(np.float64) ** 2 * m).sum((0, 2, 3))
+        n += float(m.sum())
+    mean = total / max(n, 1.0)
+    std = np.sqrt(np.maximum(sq / max(n, 1.0) - mean ** 2, 0.0))
+    return Normalization(mean.astype(np.float32), np.where(std > 1e-6, std, 1.0)
+                         .astype(np.float32))
+
+
+def augment(b: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Image flips (gradient channels change sign) and an RGB permutation per example."""
+    g, r, t, m = (b[k].copy() for k in ("g", "r", "target", "mask"))
+    for e in range(len(g)):
+        if rng.random() < 0.5:
+            g[e], r[e], t[e], m[e] = g[e][..., ::-1], r[e][..., ::-1], t[e][..., ::-1], \
+                m[e][..., ::-1]
+            g[e][FLIP_X] *= -1
+        if rng.random() < 0.5:
+            g[e], r[e], t[e], m[e] = g[e][..., ::-1, :], r[e][..., ::-1, :], \
+                t[e][..., ::-1, :], m[e][..., ::-1, :]
+            g[e][FLIP_Y] *= -1
+        perm = rng.permutation(3)
+        r[e][:, :3] = r[e][:, perm]
+        t[e] = t[e][:, perm]
+    return {**b, "g": g, "r": r, "target": t, "mask": m}
+
+
+def to_tensors(b: dict[str, np.ndarray], device: str) -> dict[str, torch.Tensor]:
+    return {k: torch.as_tensor(np.ascontiguousarray(v), device=device) for k, v in b.items()}
+
+
+@dataclass
+class TrainResult:
+    net: torch.nn.Module
+    normalization: Normalization
+    steps: int
+    seconds: float
+    final_loss: float
+
+
+def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: TrainRConfig, *,
+                  seed: int, work: Path, device: str = "cpu",
+                  progress: Callable[..., Any] | None = None,
+                  writer_factory: Callable[[Path], Any] | None = None) -> TrainResult:
+    """Train ``kind`` on the prepared example ``files``; resume from ``work``'s checkpoint."""
+    store = ExampleStore(files, cfg.cached_crops)
+    if len(store.index) == 0:
+        raise ValueError("the train split has no examples")
+    torch.manual_seed(seed % 2**63)
+    net = make_r_network(rcfg, kind, G_CHANNELS, R_CHANNELS).to(device)
+    opt = torch.optim.Adam(net.parameters(), lr=rcfg.learning_rate)
+    loss_fn = LOSSES[cfg.loss]
+    start, norm = 0, None
+    found = load_checkpoint(work)
+    if found is not None:
+        start, state = found
+        ck = torch.load(io.BytesIO(state), weights_only=True, map_location=device)
+        net.load_state_dict(ck["net"])
+        opt.load_state_dict(ck["opt"])
+        torch.set_rng_state(ck["torch_rng"])
+        norm = Normalization(ck["norm_mean"].numpy(), ck["norm_std"].numpy())
+    if norm is None:
+        norm = measure_normalization(store)
+    writer = writer_factory(work / "tensorboard") if writer_factory else None
+    t0, pixels, last_loss = time.perf_counter(), 0.0, float("nan")
+    bar = progress(total=cfg.steps, desc=kind, initial=start) if progress else None
+    for step in range(start, cfg.steps):
+        rng = np.random.default_rng([seed, step])
+        picks = rng.integers(0, len(store.index), cfg.batch_size)
+        b = store.batch(picks)
+        if cfg.augment:
+            b = augment(b, rng)
+        x = to_tensors(b, device)
+        net.train()
+        pred = net(norm.apply(x["g"]), x["r"], x["wrap"])
+        loss = loss_fn(pred, x["target"], x["mask"])
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        last_loss = float(loss.detach())
+        if not np.isfinite(last_loss):
+            raise FloatingPointError(f"{kind}: loss is {last_loss} at step {step}")
+        pixels += float(b["mask"].sum())
+        done = step + 1
+        if writer is not None and (done % cfg.log_every == 0 or done == cfg.steps):
+            dt = max(time.perf_counter() - t0, 1e-9)
+            writer.add_scalar("loss/train", last_loss, done)
+            writer.add_scalar("lr", opt.param_groups[0]["lr"], done)
+            writer.add_scalar("throughput/pixels_per_s", pixels / dt, done)
+        if done % cfg.checkpoint_every == 0 or done == cfg.steps:
+            buf = io.BytesIO()
+            torch.save({"net": net.state_dict(), "opt": opt.state_dict(),
+                        "torch_rng": torch.get_rng_state(),
+                        "norm_mean": torch.as_tensor(norm.mean),
+                        "norm_std": torch.as_tensor(norm.std), "kind": kind,
+                        "config": rcfg.model_dump_json(), "train": cfg.model_dump_json()}, buf)
+            save_checkpoint(work, done, buf.getvalue())
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    if writer is not None:
+        writer.close()
+    return TrainResult(net, norm, cfg.steps, time.perf_counter() - t0, last_loss)

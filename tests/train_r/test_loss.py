@@ -1,0 +1,74 @@
+"""The loss learns the clean field from targets noisier than the inputs; a loss biased under
+noise (L2 of logs) does not."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.manifest.schema import RNetworkConfig
+from pipeline.networks import make_r_network
+from pipeline.train_r.loss import LOSSES
+
+CFG = RNetworkConfig(image_layers=1, image_kernels=8, image_kernel_size=1, block_features=4,
+                     direction_layers=1, direction_kernels=8, direction_kernel_size=3)
+H = W = 4
+
+
+def _clean(batch: int, rng: np.random.Generator) -> np.ndarray:
+    """(B, 16, 3, H, W) smooth positive child values, one field per example."""
+    level = rng.uniform(0.5, 2.0, (batch, 1, 1, 1, 1))
+    slot = np.arange(16).reshape(1, 16, 1, 1, 1)
+    return level * (1.0 + 0.5 * np.sin(slot / 3.0)) * np.ones((batch, 16, 3, H, W))
+
+
+def _fit(loss_name: str) -> float:
+    """Train on log-encoded clean inputs against targets with 100 % multiplicative noise
+    (exponential, mean 1); return the mean of prediction / clean on fresh inputs."""
+    torch.manual_seed(0)
+    rng = np.random.default_rng(1)
+    net = make_r_network(CFG, "image-direction", 2, 4)
+    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+    loss_fn = LOSSES[loss_name]
+    g = torch.zeros(16, 2, H, W)
+    mask = torch.ones(16, H, W, dtype=torch.bool)
+    wrap = torch.ones(16, dtype=torch.bool)
+
+    def inputs(clean: np.ndarray) -> torch.Tensor:
+        r = np.concatenate([np.log1p(clean), np.zeros(clean.shape[:2] + (1, H, W))], 2)
+        return torch.as_tensor(r, dtype=torch.float32)
+
+    for _ in range(600):
+        clean = _clean(16, rng)
+        target = clean * rng.exponential(1.0, clean.shape)  # noisier than the inputs
+        loss = loss_fn(net(g, inputs(clean), wrap), torch.as_tensor(target, dtype=torch.float32),
+                       mask)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    clean = _clean(16, rng)
+    with torch.no_grad():
+        pred = net(g, inputs(clean), wrap).numpy()
+    return float((pred / clean).mean())
+
+
+@pytest.mark.slow
+def test_l2_recovers_the_clean_field_from_noisy_targets():
+    assert _fit("l2") == pytest.approx(1.0, abs=0.06)
+
+
+@pytest.mark.slow
+def test_log_l2_is_biased_under_the_same_noise():
+    # E[log1p(c E)] < log1p(c) for E ~ Exp(1): the log loss learns a darker field.
+    assert _fit("log-l2") < 0.85
+
+
+def test_the_losses_ignore_masked_pixels():
+    pred = torch.zeros(1, 16, 3, 2, 2)
+    target = torch.ones(1, 16, 3, 2, 2)
+    mask = torch.tensor([[[True, False], [False, False]]])
+    target[..., 0, 1] = 1e6  # an unmasked-away outlier changes nothing
+    for fn in LOSSES.values():
+        assert float(fn(pred, target, mask)) == pytest.approx(
+            float(fn(pred[..., :1, :1], target[..., :1, :1], mask[..., :1, :1])))
