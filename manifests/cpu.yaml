@@ -1,5 +1,6 @@
 # The CPU manifest: a dataset and the image-direction R-network sized for one 2-core machine
-# (about 3 hours in all: scenegen + groundtruth about 1 hour, train_r about 1.5 hours).
+# (about 2 hours in all by the measurements of docs/train_r.md: dataset about 45 minutes,
+# train_r about 75 minutes; it has not been run end to end).
 # Fields are documented in pipeline/manifest/schema.py; the sizing is in docs/train_r.md.
 name: cpu
 seed: 4242
@@ -25,27 +26,27 @@ scenegen:
   preview_spp: 8
   max_tries: 6
   black_threshold: 1.0e-6
-  scenes:                   # 10 procedural base scenes x 4 variants
-    - {base: half-open-door, variants: 4}
-    - {base: sunlit-opening, variants: 4}
-    - {base: shaded-lamp, variants: 4}
-    - {base: cove-light, variants: 4}
-    - {base: stairs, variants: 4}
-    - {base: tiny-sphere-light, variants: 4}
-    - {base: sunny-objects, variants: 4}
-    - {base: textured-room, variants: 4}
-    - {base: box-room, variants: 4}
-    - {base: slit-room, variants: 4}
+  scenes:                   # 10 procedural base scenes x 8 variants x 3 crops = 240 crops
+    - {base: half-open-door, variants: 8}
+    - {base: sunlit-opening, variants: 8}
+    - {base: shaded-lamp, variants: 8}
+    - {base: cove-light, variants: 8}
+    - {base: stairs, variants: 8}
+    - {base: tiny-sphere-light, variants: 8}
+    - {base: sunny-objects, variants: 8}
+    - {base: textured-room, variants: 8}
+    - {base: box-room, variants: 8}
+    - {base: slit-room, variants: 8}
 
 groundtruth:
   crop_size: 25             # one 25 x 25 tile per crop
-  crops_per_variant: 2
+  crops_per_variant: 3
   feature_spp: 8
   gt_resolution: 64         # depth 3: the deepest buffer's blocks are GT cells
   gt_samples_per_cell: 2
   samples_per_block: [1, 2, 4, 8, 16]
   block_depths: [1, 2, 3]
-  parents_per_tile: 16
+  parents_per_tile: 8
   splits:
     validation: [cove-light]
     test: [slit-room, stairs]
@@ -63,7 +64,9 @@ networks:
 
 train_r:
   networks: [image-direction]
-  steps: 12000
+  steps: 40000
   batch_size: 8
+  cached_crops: 32
+  threads: 2
   checkpoint_every: 500
   log_every: 50

@@ -54,6 +54,17 @@ def test_run_smoke_says_which_stages_ran(repo_root, tmp_path):
     assert set(rep["networks"]) == {"image-direction", "image", "direction", "direction-image"}
     spb1 = [r for r in rep["rows"] if r["spb"] == 1]
     assert spb1 and all(r["image-direction"]["block_ratio_to_raw"] < 1 for r in spb1)
+    # bench reconstruct: the checkpoint on a scene file, through scenegen and groundtruth again.
+    train_r = json.loads((root / "train_r" / "index.json").read_text())["tasks"]
+    scenes = json.loads((root / "scenegen" / "index.json").read_text())["tasks"]
+    b = _cli(repo_root, "bench", "reconstruct", "--checkpoint",
+             str(root / "train_r" / train_r["image-direction"]), "--scene",
+             str(root / "scenegen" / scenes["slit-room.base"] / "scene.xml"), "--width", "32",
+             "--crops", "1", "--out", str(tmp_path / "rec"), "--json")
+    assert b.returncode == 0, b.stderr
+    rec = json.loads(b.stdout)
+    assert rec["kind"] == "image-direction" and sorted(rec["spb"]) == ["1", "4"]
+    assert rec["ratio"] == max(c["ratio"] for c in rec["spb"].values()) and rec["ratio"] > 0
     for stage in ("scenegen", "groundtruth", "train_r", "eval"):
         index = json.loads((root / stage / "index.json").read_text())
         assert index["tasks"]

@@ -67,7 +67,8 @@ class CropExamples:
     @classmethod
     def load(cls, path: Path) -> CropExamples:
         with np.load(path) as f:
-            return cls(**{k: f[k] for k in cls.__dataclass_fields__})
+            return cls(**{k: (f[k].astype(np.float32) if f[k].dtype == np.float16 else f[k])
+                          for k in cls.__dataclass_fields__})
 
 
 def geometry(features: dict[str, np.ndarray]) -> np.ndarray:
@@ -97,9 +98,12 @@ def _image(values: np.ndarray, pixels: np.ndarray, shape: tuple[int, int]) -> np
     return out
 
 
-def crop_examples(folder: str | Path) -> CropExamples:
-    """Every (buffer, parent slot) example of the groundtruth crop in ``folder``."""
+def crop_examples(folder: str | Path) -> CropExamples | None:
+    """Every (buffer, parent slot) example of the groundtruth crop in ``folder``; None when it
+    has none (no valid pixel)."""
     crop = open_crop(folder)
+    if len(crop.pixels) == 0:
+        return None
     feats = crop.features
     h, w = feats["mask"].shape
     pix = crop.pixels
@@ -153,7 +157,7 @@ def crop_examples(folder: str | Path) -> CropExamples:
             out["spb"].append(np.array(b.spb, np.int32))
             out["depth"].append(np.array(b.depth, np.int32))
     if not out["g"]:
-        raise ValueError(f"{folder}: no examples (no valid pixel with a parent)")
+        return None
     arrays = {k: np.stack(v) for k, v in out.items()}
     for k in ("g", "r", "target", "scale"):
         arrays[k] = np.nan_to_num(arrays[k].astype(np.float32), nan=0.0, posinf=0.0)

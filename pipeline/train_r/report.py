@@ -122,6 +122,13 @@ def figures(rep: dict[str, Any]) -> dict[str, bytes]:
 
 
 def write_report(root: Path, name: str, metrics: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The report of the networks that finished (none finished: a report that says so)."""
+    if not metrics:
+        rep: dict[str, Any] = {"manifest": name, "rows": [], "networks": {}}
+        atomic_write_json(root / "report.json", rep)
+        atomic_write_text(root / "report.md", f"# R-networks: {name}\n\nNo network finished "
+                          "training; see logs/train_r.log.\n")
+        return rep
     rep = build_report(name, metrics)
     atomic_write_json(root / "report.json", rep)
     atomic_write_text(root / "report.md", markdown(rep))

@@ -38,6 +38,7 @@ from pipeline.train_r.loss import LOSSES
 FLIP_X = [4, 5, 6, 14, 15, 16, 22, 24]
 FLIP_Y = [7, 8, 9, 17, 18, 19, 23, 25]
 NORM_CROPS = 16
+HALF = ("g", "r", "target")
 
 
 @dataclass(frozen=True)
@@ -61,17 +62,27 @@ class Normalization:
 
 
 def prepare(crops: list[Path], folder: Path) -> list[Path]:
-    """Prepared example files of ``crops`` in ``folder`` (made where missing; atomic)."""
+    """Prepared example files of ``crops`` in ``folder`` (made where missing; atomic). A crop
+    with no example (no valid pixel: sky, or an emitter seen directly) is left out, and a marker
+    file remembers that so a rerun does not prepare it again."""
     folder.mkdir(parents=True, exist_ok=True)
     out = []
     for c in crops:
         path = folder / f"{Path(c).name}.npz"
-        if not path.is_file():
-            buf = io.BytesIO()
+        empty = folder / f"{Path(c).name}.empty"
+        if not path.is_file() and not empty.is_file():
             ex = crop_examples(c)
-            np.savez(buf, **{k: getattr(ex, k) for k in ex.__dataclass_fields__})
+            if ex is None:
+                atomic_write_bytes(empty, b"")
+                continue
+            buf = io.BytesIO()
+            # Half precision on disk (the inputs are log-encoded, the targets clipped at
+            # loss.TARGET_CLIP < 65504): half the disk and the cache of float32.
+            np.savez(buf, **{k: (getattr(ex, k).astype(np.float16) if k in HALF
+                                 else getattr(ex, k)) for k in ex.__dataclass_fields__})
             atomic_write_bytes(path, buf.getvalue())
-        out.append(path)
+        if path.is_file():
+            out.append(path)
     return out
 
 

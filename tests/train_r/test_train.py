@@ -13,7 +13,13 @@ from pipeline.runner.stage import StageOutputs
 from pipeline.scenegen.stage import ScenegenStage
 from pipeline.train_r.examples import crop_examples
 from pipeline.train_r.train import prepare, train_network
-from tests.groundtruth.test_stability import _groundtruth, _manifest, _run, tiny_light_room
+from tests.groundtruth.test_stability import (
+    _groundtruth,
+    _manifest,
+    _run,
+    background_only,
+    tiny_light_room,
+)
 
 RCFG = RNetworkConfig(image_layers=2, image_kernels=8, image_kernel_size=3, block_features=4,
                       direction_layers=1, direction_kernels=8, direction_kernel_size=3)
@@ -96,3 +102,15 @@ def test_a_killed_training_resumes_to_the_same_weights(hdr_crops, tmp_path, monk
     for (ka, a), (kb, b) in zip(whole.net.state_dict().items(), again.net.state_dict().items(),
                                 strict=True):
         assert ka == kb and torch.equal(a, b), ka
+
+
+@pytest.mark.slow
+def test_a_crop_without_valid_pixels_is_left_out(mi, tmp_path):
+    scenes = {"sky": background_only(tmp_path / "scene")}
+    assert _run(ScenegenStage(), _manifest(scenes), tmp_path / "run").failed == {}
+    _groundtruth(_manifest(scenes), tmp_path / "run")
+    (folder,) = StageOutputs.load(tmp_path / "run", "groundtruth").tasks.values()
+    assert crop_examples(folder) is None
+    assert prepare([folder], tmp_path / "prepared") == []
+    assert prepare([folder], tmp_path / "prepared") == []  # remembered, not prepared again
+    assert list((tmp_path / "prepared").glob("*.empty"))
