@@ -229,19 +229,17 @@ def execute_task(call: TaskCall) -> str:
                 stage.run_task(TaskContext(call.manifest, stage.name, call.task, tmp,
                                            call.threads, work, call.device, call.progress))
                 atomic_write_json(tmp / TASK_RECORD, call.record)
-        finally:  # a failed task keeps the state it saved, but leaves no empty folders
+        finally:  # a failed task keeps the state it saved, but leaves no empty folder
             _remove_empty(work)
     shutil.rmtree(work, ignore_errors=True)
-    _remove_empty(work.parent)
     return call.final_dir.name
 
 
 def _remove_empty(folder: Path) -> None:
-    """Remove ``folder`` if it is empty, then ``.work`` above it if that is empty too."""
+    """Remove ``folder`` if it is empty. ``.work`` itself is only removed by the runner, under the
+    stage's lock, once no task runs: a worker removing it could race another worker's mkdir."""
     with contextlib.suppress(OSError):
         folder.rmdir()
-        if folder.parent.name == WORK:
-            folder.parent.rmdir()
 
 
 def write_resolved_manifest(out_root: Path, manifest: Manifest) -> Path:
@@ -363,6 +361,7 @@ def run_stage(
                     bar.write(f"{stage.name}: task {task.id} failed: {outcome.error}",
                               file=sys.stderr)
                 bar.update(1)
+        _remove_empty(stage_dir / WORK)
         done = {tid: folders[tid] for tid in ids if (stage_dir / folders[tid]).is_dir()}
         index = {"stage": stage.name, "code_version": version, "tasks": done,
                  "failed": sorted(report.failed)}
