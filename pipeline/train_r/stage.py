@@ -11,7 +11,9 @@ the test split (``evaluate``), and publishes::
     tensorboard/          the training scalars
 
 ``finalize`` writes the comparison of every network (``report``). The report's code is not part
-of the tasks' code version: editing it reruns no training.
+of the tasks' code version: editing it reruns no training. Prepared crops are shared by the
+stage's tasks in ``OUT/train_r/.prepared/<code version of the preparation>/``, a cache like eval's
+reference cache: crop folders are content-named, so a prepared file is valid wherever it is read.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from pipeline.storage import atomic_write_json
 
 WEIGHTS = "weights.safetensors"
 METRICS = "metrics.json"
+PREPARED = ".prepared"
 
 
 def crop_split(manifest: Manifest, folder: Path) -> str:
@@ -77,13 +80,17 @@ class TrainRStage(Stage):
         threads = cfg.threads or ctx.threads
         if threads:
             torch.set_num_threads(threads)
+        from pipeline.runner.task import source_hash
+        from pipeline.train_r import examples, train
+
         kind = ctx.task.inputs["kind"]
         work = ctx.work_dir or ctx.out_dir / ".work"
         folders = {k: Path(v) for k, v in ctx.task.upstream.items()}
-        train_files = prepare([folders[f"train/{t}"] for t in ctx.task.inputs["train"]],
-                              work / "prepared")
-        test_files = prepare([folders[f"test/{t}"] for t in ctx.task.inputs["test"]],
-                             work / "prepared")
+        # One preparation for every network of the stage, named by the code that makes it.
+        cache = ctx.out_dir.parent / PREPARED / source_hash(
+            [Path(examples.__file__), Path(train.__file__)])
+        train_files = prepare([folders[f"train/{t}"] for t in ctx.task.inputs["train"]], cache)
+        test_files = prepare([folders[f"test/{t}"] for t in ctx.task.inputs["test"]], cache)
 
         def writer(path: Path) -> Any:
             from torch.utils.tensorboard import SummaryWriter
