@@ -135,8 +135,9 @@ class Crop:
         """The task's split: "train", "validation" or "test" (train for older crops)."""
         return str(self.meta.get("split", "train"))
 
-    @property
+    @cached_property
     def pixels(self) -> np.ndarray:
+        """(V, 2) int32 (y, x) of the valid pixels (read once: the crop is read-only)."""
         return np.asarray(self.group["pixels"][:])
 
     @property

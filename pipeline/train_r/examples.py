@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.directions import blocks as B
-from pipeline.groundtruth import G_LAYERS, block_means, open_crop
+from pipeline.groundtruth import G_LAYERS, Crop, block_means, open_crop
 from pipeline.imaging import LUMINANCE
 
 G_CHANNELS = 26
@@ -91,13 +91,6 @@ def geometry(features: dict[str, np.ndarray]) -> np.ndarray:
     return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
 
 
-def _image(values: np.ndarray, pixels: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Scatter per-valid-pixel values (V, ...) into (H, W, ...) maps (zeros elsewhere)."""
-    out = np.zeros(shape + values.shape[1:], values.dtype)
-    out[pixels[:, 0], pixels[:, 1]] = values
-    return out
-
-
 def crop_examples(folder: str | Path) -> CropExamples | None:
     """Every (buffer, parent slot) example of the groundtruth crop in ``folder``; None when it
     has none (no valid pixel)."""
@@ -105,7 +98,6 @@ def crop_examples(folder: str | Path) -> CropExamples | None:
     if len(crop.pixels) == 0:
         return None
     feats = crop.features
-    h, w = feats["mask"].shape
     pix = crop.pixels
     tile = np.asarray(crop.group["tile_of_pixel"][:])
     geo = geometry(feats)
@@ -145,13 +137,12 @@ def crop_examples(folder: str | Path) -> CropExamples | None:
             ok = has[:, k]
             if not ok.any():
                 continue
-            out["g"].append(np.concatenate([geo, _grad_channels(grad, scale[:, k], pix,
-                                                                 (h, w))], 0))
-            out["r"].append(_image(r[:, k], pix, (h, w)).transpose(2, 3, 0, 1))
-            out["target"].append(_image(target[:, k] / s[:, k], pix, (h, w))
+            out["g"].append(np.concatenate([geo, _grad_channels(crop, grad, scale[:, k])], 0))
+            out["r"].append(crop.to_image(r[:, k]).transpose(2, 3, 0, 1))
+            out["target"].append(crop.to_image(target[:, k] / s[:, k])
                                  .transpose(2, 3, 0, 1))
-            out["scale"].append(_image(scale[:, k], pix, (h, w)))
-            out["mask"].append(_image(ok, pix, (h, w)))
+            out["scale"].append(crop.to_image(scale[:, k]))
+            out["mask"].append(crop.to_image(ok))
             root = bool((pid[ok, k, 0] == 0).all())
             out["wrap"].append(np.array(root))
             out["spb"].append(np.array(b.spb, np.int32))
@@ -164,9 +155,8 @@ def crop_examples(folder: str | Path) -> CropExamples | None:
     return CropExamples(**arrays)
 
 
-def _grad_channels(grad: np.ndarray, scale: np.ndarray, pix: np.ndarray,
-                   shape: tuple[int, int]) -> np.ndarray:
+def _grad_channels(crop: Crop, grad: np.ndarray, scale: np.ndarray) -> np.ndarray:
     """The buffer's radiance gradients, in units of the pixel's scale (2, H, W)."""
-    s = _image(scale.astype(np.float64), pix, shape)
+    s = crop.to_image(scale.astype(np.float64))
     g = np.where(s > 0, grad / np.where(s > 0, s, 1.0), 0.0)
     return np.sign(g) * np.log1p(np.abs(g))

@@ -34,15 +34,6 @@ METRICS = "metrics.json"
 PREPARED = ".prepared"
 
 
-def crop_split(manifest: Manifest, folder: Path) -> str:
-    """The split of a groundtruth crop: its record, else the manifest's split of its base."""
-    meta = json.loads((Path(folder) / "meta.json").read_text())
-    if "split" in meta:
-        return str(meta["split"])
-    base = str(meta["variant"]).rsplit(".v", 1)[0]
-    return manifest.groundtruth.splits.split_of(base)
-
-
 class TrainRStage(Stage):
     name = "train_r"
     depends_on = ("groundtruth",)
@@ -56,8 +47,10 @@ class TrainRStage(Stage):
                 "r": manifest.networks.r.model_dump(mode="json")}
 
     def tasks(self, manifest: Manifest, upstream: Mapping[str, StageOutputs]) -> list[Task]:
+        from pipeline.groundtruth import crop_splits
+
         crops = upstream["groundtruth"].tasks
-        splits = {tid: crop_split(manifest, f) for tid, f in sorted(crops.items())}
+        splits = crop_splits(upstream["groundtruth"])
         train = [t for t, s in splits.items() if s == "train"]
         test = [t for t, s in splits.items() if s == "test"]
         if not train or not test:
