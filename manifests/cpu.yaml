@@ -1,6 +1,5 @@
-# The CPU manifest: a dataset and the image-direction R-network sized for one 2-core machine
-# (about 2 hours in all by the measurements of docs/train_r.md: dataset about 45 minutes,
-# train_r about 75 minutes; it has not been run end to end).
+# The CPU manifest: a dataset and the image-direction R-network, on the paper's inputs and on
+# the extended ones, sized for one 2-core machine (measured times in docs/train_r.md).
 # Fields are documented in pipeline/manifest/schema.py; the sizing is in docs/train_r.md.
 name: cpu
 seed: 4242
@@ -64,9 +63,10 @@ networks:
 
 train_r:
   networks: [image-direction]
-  steps: 40000
+  inputs: [paper, extended]  # one task each, trained side by side on one core each
+  steps: 14000
   batch_size: 8
-  cached_crops: 32
-  threads: 2
+  cached_crops: 256         # every train crop stays in memory (half precision, about 3 GB)
+  threads: 1
   checkpoint_every: 500
   log_every: 50

@@ -57,7 +57,8 @@ networks:
     conv_kernel_size: 3
     fc_widths: [16]
 
-train_r:                    # every network of Fig. 7, tiny, a few seconds each
+train_r:                    # every network of Fig. 7 on both input sets, tiny, seconds each
+  inputs: [paper, extended]
   steps: 400
   batch_size: 4
   checkpoint_every: 100

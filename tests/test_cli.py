@@ -49,21 +49,24 @@ def test_run_smoke_says_which_stages_ran(repo_root, tmp_path):
     assert (parse_manifest(resolved).model_dump()
             == load_manifest(repo_root / "manifests/smoke.yaml").model_dump())
     assert resolved["runner"]["device"] == "cpu" and "hierarchy" in resolved
-    # train_r: every network of Fig. 7 trained, compared with the raw sample means.
+    # train_r: every network of Fig. 7 on both input sets, compared with the raw sample means.
     rep = json.loads((root / "train_r" / "report.json").read_text())
-    assert set(rep["networks"]) == {"image-direction", "image", "direction", "direction-image"}
+    kinds = {"image-direction", "image", "direction", "direction-image"}
+    assert set(rep["networks"]) == kinds | {f"{k}+extended" for k in kinds}
     spb1 = [r for r in rep["rows"] if r["spb"] == 1]
-    assert spb1 and all(r["image-direction"]["block_ratio_to_raw"] < 1 for r in spb1)
+    assert spb1 and all(r[n]["block_ratio_to_raw"] < 1 for r in spb1
+                        for n in ("image-direction", "image-direction+extended"))
     # bench reconstruct: the checkpoint on a scene file, through scenegen and groundtruth again.
     train_r = json.loads((root / "train_r" / "index.json").read_text())["tasks"]
     scenes = json.loads((root / "scenegen" / "index.json").read_text())["tasks"]
     b = _cli(repo_root, "bench", "reconstruct", "--checkpoint",
-             str(root / "train_r" / train_r["image-direction"]), "--scene",
+             str(root / "train_r" / train_r["image-direction+extended"]), "--scene",
              str(root / "scenegen" / scenes["slit-room.base"] / "scene.xml"), "--width", "32",
              "--crops", "1", "--out", str(tmp_path / "rec"), "--json")
     assert b.returncode == 0, b.stderr
     rec = json.loads(b.stdout)
-    assert rec["kind"] == "image-direction" and sorted(rec["spb"]) == ["1", "4"]
+    assert rec["kind"] == "image-direction" and rec["inputs"] == "extended"
+    assert sorted(rec["spb"]) == ["1", "4"]
     assert rec["ratio"] == max(c["ratio"] for c in rec["spb"].values()) and rec["ratio"] > 0
     for stage in ("scenegen", "groundtruth", "train_r", "eval"):
         index = json.loads((root / stage / "index.json").read_text())

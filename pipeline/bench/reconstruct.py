@@ -46,11 +46,12 @@ def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path
 
     from pipeline.groundtruth.stage import GroundtruthStage
     from pipeline.networks import load_weights
+    from pipeline.networks.inputs import Normalization
     from pipeline.runner import SerialExecutor, StageOutputs, run_stage
     from pipeline.scenegen.stage import ScenegenStage
     from pipeline.train_r import WEIGHTS
     from pipeline.train_r.evaluate import evaluate
-    from pipeline.train_r.train import Normalization, prepare
+    from pipeline.train_r.train import prepare
 
     checkpoint, scene, out = Path(checkpoint), Path(scene), Path(out)
     if not (checkpoint / WEIGHTS).is_file():
@@ -66,7 +67,9 @@ def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path
     files = prepare(folders, out / "prepared")
     net, meta = load_weights(checkpoint / WEIGHTS, device=device)
     norm = Normalization.from_json(meta["normalization"])
-    scores = {"network": evaluate(net, norm, files, device), "raw": evaluate(None, None, files)}
+    inputs = meta.get("inputs", "paper")
+    scores = {"network": evaluate(net, norm, files, device, inputs),
+              "raw": evaluate(None, None, files)}
     per_spb: dict[int, dict[str, float]] = {}
     for who, s in scores.items():
         for e in s["errors"]:
@@ -80,6 +83,7 @@ def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path
     for r in rows.values():
         r["ratio"] = r["network_block_rmse"] / max(r["raw_block_rmse"], 1e-300)
     return {"checkpoint": str(checkpoint), "scene": str(scene), "kind": meta["network"]["kind"],
+            "inputs": inputs,
             "crops": len(files), "width": width, "spb": rows,
             "ratio": float(np.max([r["ratio"] for r in rows.values()])),
             "inference_s_per_megapixel": scores["network"]["inference_s_per_megapixel"]}

@@ -23,7 +23,7 @@ def bench_train_r(manifest: Manifest, *, steps: int = 10, repeats: int = 5,
                   threads: int | None = None, device: str = "cpu",
                   kinds: list[str] | None = None) -> dict[str, Any]:
     from pipeline.train_r.examples import G_CHANNELS, R_CHANNELS
-    from pipeline.train_r.loss import l2
+    from pipeline.train_r.loss import LOSSES
 
     if threads:
         torch.set_num_threads(threads)
@@ -50,7 +50,7 @@ def bench_train_r(manifest: Manifest, *, steps: int = 10, repeats: int = 5,
         for rep in range(repeats + 1):  # the first group warms up
             t0 = time.perf_counter()
             for _ in range(steps):
-                loss = l2(net(g, r, wrap), y, mask)
+                loss = LOSSES[manifest.train_r.loss](net(g, r, wrap), y, mask)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()

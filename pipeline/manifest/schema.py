@@ -463,9 +463,19 @@ class TrainRConfig(Section):
     steps: int = Field(20000, ge=1, description="Adam steps per network.")
     batch_size: int = Field(8, ge=1, le=4096, description="Examples per step; an example is one "
                             "crop's image-space maps for one buffer and parent slot.")
-    loss: Literal["l2", "log-l2"] = Field("l2", description="l2 on radiance over the tile's "
-                                          "scale (unbiased under zero-mean GT noise), or "
-                                          "log-l2 (biased; kept as the counter-example).")
+    inputs: list[Literal["paper", "extended"]] = Field(
+        ["paper"], min_length=1, description="Input sets to train each network on: paper "
+        "(section 4.1's 26 G channels and 4 per child) and/or extended (adds the tile-frame "
+        "normal and position per pixel and the sample count per child). One task per network "
+        "and input set.")
+    loss: Literal["rel-l2", "l2", "log-l2"] = Field(
+        "rel-l2", description="rel-l2: squared error over the detached prediction squared "
+        "(relative, as the evaluation weighs it; unbiased under zero-mean GT noise); l2: on "
+        "radiance over the tile's scale (unbiased, dominated by bright children); log-l2 "
+        "(biased; kept as the counter-example).")
+    clip_grad_norm: float | None = Field(10.0, gt=0, description="Clip the gradient's norm "
+                                         "to this before each Adam step (None: no clipping); "
+                                         "rare huge relative errors stay bounded.")
     augment: bool = Field(True, description="Random image flips (gradient signs follow) and "
                           "RGB permutations: radiance stays physically valid.")
     checkpoint_every: int = Field(200, ge=1, description="Steps between checkpoints in the "

@@ -1,5 +1,6 @@
 """The R-networks and what runs them, shared by training and evaluation (paper section 4,
-DESIGN.md section 5). Depends only on torch, numpy, the manifest schema and ``pipeline.directions``.
+DESIGN.md section 5). Depends only on torch, numpy, the manifest schema, ``pipeline.directions``
+and ``pipeline.imaging``.
 
 - ``layers``: conv stacks, the wrap-aware direction-space padding, block/grid rearrangements.
 - ``rnet``: the four R-network kinds (image-direction of Fig. 5, image, direction,
@@ -7,16 +8,20 @@ DESIGN.md section 5). Depends only on torch, numpy, the manifest schema and ``pi
 - ``layout``: flat indices of a batch of tiles' block hierarchies.
 - ``blockstats``: per-pixel sample statistics (the R^j features) of every block, from the leaves.
 - ``hierarchy``: ``reconstruct_hierarchy``, a whole hierarchy per tile, one network call a depth.
+- ``inputs``: the input encoding and output decoding shared by training and inference
+  (``RadianceReconstructor``: linear sample statistics in, radiance out).
 - ``io``: save/load of weights and metadata without pickled code (safetensors).
 """
 
 from pipeline.networks.blockstats import ChildStats, LeafSamples, child_stats
 from pipeline.networks.hierarchy import Reconstruction, reconstruct_hierarchy
+from pipeline.networks.inputs import INPUTS, Normalization, RadianceReconstructor, linear_encode
 from pipeline.networks.io import load_weights, save_weights
 from pipeline.networks.layout import HierarchyLayout
 from pipeline.networks.rnet import R_KINDS, RNetwork, make_r_network
 
 __all__ = [
-    "R_KINDS", "ChildStats", "HierarchyLayout", "LeafSamples", "RNetwork", "Reconstruction",
-    "child_stats", "load_weights", "make_r_network", "reconstruct_hierarchy", "save_weights",
+    "INPUTS", "R_KINDS", "ChildStats", "HierarchyLayout", "LeafSamples", "Normalization",
+    "RNetwork", "RadianceReconstructor", "Reconstruction", "child_stats", "linear_encode",
+    "load_weights", "make_r_network", "reconstruct_hierarchy", "save_weights",
 ]

@@ -1,17 +1,21 @@
 """The comparison of Fig. 7 on the test split: block and irradiance errors, inference time.
 
 For every test example (a buffer and parent slot of a crop) the network's 16 child values are
-compared with the GT child means, per pixel, in the tile's normalized units (``examples``), so a
-bright and a dark tile weigh alike:
+compared with the GT child means, per pixel, relative to the pixel's GT level ``E`` (its mean
+radiance over the whole square, i.e. irradiance over pi; ``CropExamples.reference``):
 
-- **block rMSE**: the relative squared error of each child, ``(x_jc - y_jc)^2 / (y_jc^2 + EPS)``
-  (the image metric of eval, per block), averaged over children, channels and pixels;
+- **block rMSE**: the relative squared error of each child, ``(x_jc - y_jc)^2 / (y_jc^2 + EPS
+  E^2)`` (eval's image metric per block; children darker than a tenth of the pixel's level count
+  in absolute terms), averaged over children, channels and pixels;
 - **irradiance rMSE**: the same for the parent's integral (the mean of its children: at depth 1
-  the pixel's irradiance over pi), ``(mean_j x - mean_j y)^2 / ((mean_j y)^2 + EPS)``.
+  the pixel's irradiance over pi), ``(mean_j x - mean_j y)^2 / ((mean_j y)^2 + EPS E^2)``.
 
-Both are grouped by (samples per block, depth). The raw sample means (``raw``, the no-network
-baseline) are scored the same way. The GT is itself an estimate, so both include its noise; the
-dataset card states that noise per depth.
+``E`` comes from the GT, not from the inputs' scale ``s``: ``s`` is made from the samples and
+changes with spb (one sample that finds a light makes a tile's ``s`` huge and every child
+"dark"), which would score each spb in its own units; and a parent's own GT value can be 0. The
+errors are grouped by (samples per block, depth); the raw sample means (``raw``, the no-network
+baseline) are scored the same way. The GT is itself an
+estimate, so both include its noise; the dataset card states that noise per depth.
 """
 
 from __future__ import annotations
@@ -24,12 +28,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from pipeline.train_r.examples import CropExamples
-from pipeline.train_r.train import Normalization
+from pipeline.networks.inputs import Normalization
+from pipeline.train_r.examples import CropExamples, select_inputs
 
 EPS = 0.01
-"""In normalized units (a tile's mean sample luminance is 1): dark blocks count in absolute
-terms, as dark pixels do in eval's rMSE."""
+"""Times the pixel's GT level squared."""
+E_MIN = 1e-6
+"""The floor of the level, in the tile's normalized units (a pixel black in the GT)."""
 
 
 def raw_means(ex: CropExamples) -> np.ndarray:
@@ -39,17 +44,20 @@ def raw_means(ex: CropExamples) -> np.ndarray:
 
 @torch.no_grad()
 def predict(net: torch.nn.Module, norm: Normalization, ex: CropExamples, device: str = "cpu",
-            batch: int = 16) -> tuple[np.ndarray, float]:
-    """The network's child values for every example of a crop, and the seconds it took."""
+            inputs: str = "paper", batch: int = 16) -> tuple[np.ndarray, float]:
+    """The network's child values for every example of a crop (clamped at 0: radiance is not
+    negative, and the clamp can only bring a value nearer its target), and the seconds it
+    took."""
     net.eval()
     out, t = [], 0.0
     for i in range(0, len(ex.wrap), batch):
         sl = slice(i, i + batch)
-        g = torch.as_tensor(ex.g[sl], device=device)
-        r = torch.as_tensor(ex.r[sl], device=device)
+        g_, r_ = select_inputs(ex.g[sl], ex.r[sl], inputs)
+        g = torch.as_tensor(g_, device=device)
+        r = torch.as_tensor(np.ascontiguousarray(r_), device=device)
         w = torch.as_tensor(ex.wrap[sl], device=device)
         t0 = time.perf_counter()
-        y = net(norm.apply(g), r, w)
+        y = net(norm.apply(g), r, w).clamp(min=0)
         if device.startswith("cuda"):
             torch.cuda.synchronize()
         t += time.perf_counter() - t0
@@ -61,9 +69,10 @@ def errors(pred: np.ndarray, ex: CropExamples) -> tuple[np.ndarray, np.ndarray]:
     """Per example and pixel: (block rMSE, irradiance rMSE), each (N, H, W)."""
     y = ex.target.astype(np.float64)
     x = pred.astype(np.float64)
-    block = ((x - y) ** 2 / (y ** 2 + EPS)).mean((1, 2))
+    floor = EPS * np.maximum(ex.reference.astype(np.float64), E_MIN)[:, None] ** 2
+    block = ((x - y) ** 2 / (y ** 2 + floor[:, None])).mean((1, 2))
     xi, yi = x.mean(1), y.mean(1)  # (N, 3, H, W)
-    irr = ((xi - yi) ** 2 / (yi ** 2 + EPS)).mean(1)
+    irr = ((xi - yi) ** 2 / (yi ** 2 + floor)).mean(1)
     return block, irr
 
 
@@ -87,7 +96,7 @@ class Scores:
 
 
 def evaluate(net: torch.nn.Module | None, norm: Normalization | None, files: list[Path],
-             device: str = "cpu") -> dict[str, Any]:
+             device: str = "cpu", inputs: str = "paper") -> dict[str, Any]:
     """Scores of ``net`` (None: the raw means) over the prepared test ``files``, with the
     network's inference time per megapixel (one parent's 16 children per pixel)."""
     scores, seconds, pixels = Scores(), 0.0, 0
@@ -96,7 +105,7 @@ def evaluate(net: torch.nn.Module | None, norm: Normalization | None, files: lis
         if net is None:
             pred = raw_means(ex)
         else:
-            pred, t = predict(net, norm, ex, device)
+            pred, t = predict(net, norm, ex, device, inputs)
             seconds += t
             pixels += int(np.prod(ex.mask.shape))
         scores.add(pred, ex)

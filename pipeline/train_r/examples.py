@@ -4,15 +4,10 @@ An example is one (sample buffer, parent slot) of a crop: for every pixel, the 2
 channels G, the 16 children's radiance features R^j of the parent its tile holds in that slot,
 and the GT means of those children (the target), all as image-space maps over the crop.
 
-Normalization (DESIGN.md section 4): radiance is divided by a per-tile scale ``s``, the mean
-luminance of the tile's sample means in that parent (from the inputs only, never from the GT, so
-that the scale is known at render time), floored at ``SCALE_FLOOR`` times the crop's brightest
-sample mean (and at ``SCALE_MIN``, far below any radiance a float32 render holds, so that the
-normalized inputs of a scene do not depend on its overall brightness). The network sees
-``log1p(R / s)`` and ``log1p(var / s^2)``; its output is the children's values divided by
-``s``, linear, and the loss compares it with ``GT / s`` (``loss``). Geometry is made scale-free
-per crop: positions relative to the crop's mean position and, like depths and their gradients,
-divided by the crop's mean depth.
+Normalization: ``pipeline.networks.inputs`` (DESIGN.md section 4), the one definition that
+training and every user of a trained network share; the per-tile scale ``s`` of a parent is the
+mean luminance of the tile's sample means in that parent, and the loss compares the network's
+output with ``GT / s`` (``loss``). Both input sets are prepared (``networks.inputs.INPUTS``).
 
 The GT block means come from one block-mean pyramid per crop (``block_means`` of each depth the
 buffers use), decoded once: a training step never touches the G x G fields.
@@ -28,15 +23,21 @@ import numpy as np
 from pipeline.directions import blocks as B
 from pipeline.groundtruth import G_LAYERS, Crop, block_means, open_crop
 from pipeline.imaging import LUMINANCE
+from pipeline.networks.inputs import (
+    INPUTS,
+    encode_children,
+    geometry,
+    gradient_channels,
+    reference_depth,
+    scale_floor,
+    select_inputs,
+)
 
-G_CHANNELS = 26
-"""The paper's geometric channels: 24 from the G-buffer, the 2 radiance gradients."""
-R_CHANNELS = 4
-"""Per child: mean RGB of its samples and their variance."""
-SCALE_MIN = 1e-30
-SCALE_FLOOR = 1e-6
-_POSITION = ("position",)
-_DEPTH_LIKE = ("position_var", "position_dx", "position_dy", "depth", "depth_grad")
+__all__ = ["G_CHANNELS", "INPUTS", "R_CHANNELS", "CropExamples", "crop_examples", "geometry",
+           "select_inputs", "tile_geometry"]
+
+G_CHANNELS, R_CHANNELS = INPUTS["extended"]
+"""The channels prepared: the extended set, of which the paper's are the first."""
 
 
 @dataclass(frozen=True)
@@ -44,14 +45,19 @@ class CropExamples:
     """Every example of one crop, stacked over N = buffers x parent slots."""
 
     g: np.ndarray
-    """(N, 26, H, W) float32 normalized geometric channels (the radiance gradients differ by
-    buffer, so G is per example)."""
+    """(N, 32, H, W) float32 normalized geometric channels, the extended set (the radiance
+    gradients differ by buffer, so G is per example)."""
     r: np.ndarray
-    """(N, 16, 4, H, W) float32 normalized radiance features (0 where the pixel has no parent)."""
+    """(N, 16, 5, H, W) float32 normalized radiance features, the extended set (0 where the
+    pixel has no parent)."""
     target: np.ndarray
     """(N, 16, 3, H, W) float32 GT child means divided by the scale."""
     scale: np.ndarray
     """(N, H, W) float32 the per-tile scale of each pixel."""
+    reference: np.ndarray
+    """(N, H, W) float32 the pixel's GT mean radiance over the whole square (luminance; its
+    irradiance over pi) divided by the scale: the evaluation's reference level, the same for
+    every buffer and depth of a pixel."""
     mask: np.ndarray
     """(N, H, W) bool: a valid pixel whose tile holds a parent in this slot."""
     wrap: np.ndarray
@@ -65,30 +71,20 @@ class CropExamples:
         np.savez(path, **{k: getattr(self, k) for k in self.__dataclass_fields__})
 
     @classmethod
-    def load(cls, path: Path) -> CropExamples:
+    def load(cls, path: Path, half: bool = False) -> CropExamples:
+        """The examples saved at ``path``; arrays stored in half precision stay so with
+        ``half`` (half the memory of a training cache), else become float32."""
         with np.load(path) as f:
-            return cls(**{k: (f[k].astype(np.float32) if f[k].dtype == np.float16 else f[k])
-                          for k in cls.__dataclass_fields__})
+            return cls(**{k: (f[k].astype(np.float32) if f[k].dtype == np.float16 and not half
+                              else f[k]) for k in cls.__dataclass_fields__})
 
 
-def geometry(features: dict[str, np.ndarray]) -> np.ndarray:
-    """(24, H, W) scale-free G-buffer channels of a crop (the order of ``G_LAYERS``)."""
-    mask = features["mask"] > 0
-    depth = features["depth"]
-    ref_depth = float(depth[mask].mean()) if mask.any() else 1.0
-    ref_depth = ref_depth if np.isfinite(ref_depth) and ref_depth > 0 else 1.0
-    centre = features["position"][mask].mean(0) if mask.any() else np.zeros(3)
-    chans = []
-    for name in G_LAYERS:
-        a = np.asarray(features[name], np.float64)
-        a = a[..., None] if a.ndim == 2 else a
-        if name in _POSITION:
-            a = (a - centre) / ref_depth
-        elif name in _DEPTH_LIKE:
-            a = a / (ref_depth ** 2 if name.endswith("_var") else ref_depth)
-        chans.append(np.where(mask[..., None], a, 0.0))
-    out = np.concatenate(chans, -1).transpose(2, 0, 1)
-    return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
+def tile_geometry(crop: Crop, ref_depth: float) -> np.ndarray:
+    """(6, H, W) each pixel's shading normal and position in its tile's frame (position over
+    the crop's mean depth), 0 outside the valid pixels."""
+    tf = crop.tile_frame()
+    a = np.concatenate([tf.normal, tf.position / ref_depth], -1)
+    return np.nan_to_num(crop.to_image(a.astype(np.float32)).transpose(2, 0, 1))
 
 
 def crop_examples(folder: str | Path) -> CropExamples | None:
@@ -100,10 +96,12 @@ def crop_examples(folder: str | Path) -> CropExamples | None:
     feats = crop.features
     pix = crop.pixels
     tile = np.asarray(crop.group["tile_of_pixel"][:])
-    geo = geometry(feats)
+    geo = geometry(feats, G_LAYERS)
+    extra = tile_geometry(crop, reference_depth(feats))
     field = crop.gt(slice(None))  # (V, G, G, 3), decoded once
     pyramid: dict[int, np.ndarray] = {}
     lum = LUMINANCE.astype(np.float64)
+    level = field.astype(np.float64).mean((1, 2)) @ lum  # (V,) cells have equal measure
     out: dict[str, list[np.ndarray]] = {k: [] for k in CropExamples.__dataclass_fields__}
     brightest = 0.0
     bufs = [crop.buffer(spb, d) for spb, d in crop.buffers()]
@@ -127,21 +125,22 @@ def crop_examples(folder: str | Path) -> CropExamples | None:
         np.add.at(sums, tile, lum_mean)
         counts = np.bincount(tile, minlength=n_tiles)[:, None]
         tile_scale = sums / np.maximum(counts, 1)
-        scale = np.maximum(tile_scale[tile], max(SCALE_FLOOR * brightest, SCALE_MIN))  # (V, K)
+        scale = np.maximum(tile_scale[tile], scale_floor(brightest))  # (V, K)
         s = scale[..., None, None]
-        r = np.concatenate([np.log1p(np.maximum(mean, 0) / s),
-                            np.log1p(np.maximum(b.var.astype(np.float64), 0)[..., None]
-                                     / s ** 2)], -1)  # (V, K, 16, 4)
+        count = (b.count if b.count is not None else np.full(b.var.shape, b.spb))
+        r = encode_children(mean, b.var.astype(np.float64), count, scale)  # (V, K, 16, 5)
         grad = b.radiance_grad.transpose(2, 0, 1)  # (2, H, W)
         for k in range(pid.shape[1]):
             ok = has[:, k]
             if not ok.any():
                 continue
-            out["g"].append(np.concatenate([geo, _grad_channels(crop, grad, scale[:, k])], 0))
+            grad_k = gradient_channels(grad, crop.to_image(scale[:, k].astype(np.float64)))
+            out["g"].append(np.concatenate([geo, grad_k, extra], 0))
             out["r"].append(crop.to_image(r[:, k]).transpose(2, 3, 0, 1))
             out["target"].append(crop.to_image(target[:, k] / s[:, k])
                                  .transpose(2, 3, 0, 1))
             out["scale"].append(crop.to_image(scale[:, k]))
+            out["reference"].append(crop.to_image(level / scale[:, k]))
             out["mask"].append(crop.to_image(ok))
             root = bool((pid[ok, k, 0] == 0).all())
             out["wrap"].append(np.array(root))
@@ -150,13 +149,6 @@ def crop_examples(folder: str | Path) -> CropExamples | None:
     if not out["g"]:
         return None
     arrays = {k: np.stack(v) for k, v in out.items()}
-    for k in ("g", "r", "target", "scale"):
+    for k in ("g", "r", "target", "scale", "reference"):
         arrays[k] = np.nan_to_num(arrays[k].astype(np.float32), nan=0.0, posinf=0.0)
     return CropExamples(**arrays)
-
-
-def _grad_channels(crop: Crop, grad: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """The buffer's radiance gradients, in units of the pixel's scale (2, H, W)."""
-    s = crop.to_image(scale.astype(np.float64))
-    g = np.where(s > 0, grad / np.where(s > 0, s, 1.0), 0.0)
-    return np.sign(g) * np.log1p(np.abs(g))

@@ -7,6 +7,13 @@ the masked mean of ``(prediction - GT / s)^2`` with ``s`` the per-tile scale com
 inputs (``examples``), so for every input the minimizer is ``E[GT | input] / s``: unbiased. The
 HDR range is handled by ``s`` and by the log-encoded inputs, not by a nonlinear loss.
 
+``rel_l2`` (the default) is the same squared error divided by ``sg(x)^2 + REL_EPS``, with
+``sg(x)`` the prediction itself with its gradient stopped (the relative L2 of Noise2Noise,
+Lehtinen et al. 2018). Its gradient ``2 (x - y) / (sg(x)^2 + eps)`` has expectation 0 exactly
+at ``x = E[y]``, because the weight does not depend on the target: still the conditional mean
+under zero-mean noise. It weighs errors as the evaluation does (relative, so a dark child counts
+as much as a bright one), where plain ``l2`` spends the network on the brightest children.
+
 ``log_l2`` (L2 between ``log1p`` of both) is kept as the counter-example: its minimizer is the
 geometric-like mean ``exp E[log1p(y)] - 1``, below the mean of a noisy target (Jensen), so it
 learns a biased, darker field; the tests show it failing where ``l2`` succeeds.
@@ -21,12 +28,22 @@ from __future__ import annotations
 import torch
 
 TARGET_CLIP = 1e3
+REL_EPS = 0.01
+"""In the tile's normalized units; the evaluation's block rMSE uses the same."""
 
 
 def l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Masked mean squared error; prediction, target (B, 16, 3, H, W), mask (B, H, W)."""
     m = mask[:, None, None].to(prediction.dtype)
     err = (prediction - target.clamp(max=TARGET_CLIP)) ** 2 * m
+    return err.sum() / (m.sum() * prediction.shape[1] * prediction.shape[2]).clamp(min=1.0)
+
+
+def rel_l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Masked relative squared error, weighted by the detached prediction (module docstring)."""
+    m = mask[:, None, None].to(prediction.dtype)
+    w = 1.0 / (prediction.detach() ** 2 + REL_EPS)
+    err = (prediction - target.clamp(max=TARGET_CLIP)) ** 2 * w * m
     return err.sum() / (m.sum() * prediction.shape[1] * prediction.shape[2]).clamp(min=1.0)
 
 
@@ -37,4 +54,4 @@ def log_l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -
     return err.sum() / (m.sum() * prediction.shape[1] * prediction.shape[2]).clamp(min=1.0)
 
 
-LOSSES = {"l2": l2, "log-l2": log_l2}
+LOSSES = {"rel-l2": rel_l2, "l2": l2, "log-l2": log_l2}

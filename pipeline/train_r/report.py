@@ -54,7 +54,8 @@ def markdown(rep: dict[str, Any]) -> str:
     kinds = list(rep["networks"])
     lines = [f"# R-networks on the test split: {rep['manifest']}", "",
              "Block rMSE against the GT child means (ratio to the raw sample means); "
-             "irradiance rMSE below. Errors in the tile's normalized units.", "",
+             "irradiance rMSE below. Errors relative to each pixel's GT level "
+             "(`train_r/evaluate.py`).", "",
              "| spb | depth | " + " | ".join([RAW, *kinds]) + " |",
              "|---:|---:|" + "---:|" * (len(kinds) + 1)]
     for r in rep["rows"]:

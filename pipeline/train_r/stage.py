@@ -1,8 +1,12 @@
-"""The train_r stage: one task per R-network of ``train_r.networks`` (paper sections 4 and 6.1).
+"""The train_r stage: one task per R-network and input set (paper sections 4 and 6.1).
 
-A task prepares the groundtruth crops of the train and test splits into its work folder, trains
-its network there (``train``; checkpoints survive a kill), scores it and the raw sample means on
-the test split (``evaluate``), and publishes::
+Tasks are named by the network's kind (``image-direction``) for the paper's inputs and
+``<kind>+extended`` for the extended inputs (``examples``).
+
+A task prepares the groundtruth crops of the train, validation and test splits, trains its
+network in its work folder (``train``; checkpoints survive a kill; the validation loss goes to
+TensorBoard), scores it and the raw sample means on the test split (``evaluate``), and
+publishes::
 
     weights.safetensors   the network (``networks.io``: loads without running code), with its
                           kind, configuration and input normalization in the metadata
@@ -34,6 +38,11 @@ METRICS = "metrics.json"
 PREPARED = ".prepared"
 
 
+def task_name(kind: str, inputs: str) -> str:
+    """The task id of network ``kind`` trained on input set ``inputs``."""
+    return kind if inputs == "paper" else f"{kind}+{inputs}"
+
+
 class TrainRStage(Stage):
     name = "train_r"
     depends_on = ("groundtruth",)
@@ -53,12 +62,15 @@ class TrainRStage(Stage):
         splits = crop_splits(upstream["groundtruth"])
         train = [t for t, s in splits.items() if s == "train"]
         test = [t for t, s in splits.items() if s == "test"]
+        val = [t for t, s in splits.items() if s == "validation"]
         if not train or not test:
             raise InputError(f"train_r: the groundtruth has {len(train)} train and {len(test)} "
                              "test crops; groundtruth.splits must give both at least one")
-        up = {f"{s}/{t}": crops[t] for t, s in splits.items() if s in ("train", "test")}
-        return [Task(kind, {"kind": kind, "train": train, "test": test}, up)
-                for kind in manifest.train_r.networks]
+        up = {f"{s}/{t}": crops[t] for t, s in splits.items()}
+        return [Task(task_name(kind, inputs),
+                     {"kind": kind, "inputs": inputs, "train": train, "validation": val,
+                      "test": test}, up)
+                for kind in manifest.train_r.networks for inputs in manifest.train_r.inputs]
 
     def run_task(self, ctx: TaskContext) -> None:
         import torch
@@ -77,6 +89,7 @@ class TrainRStage(Stage):
         from pipeline.train_r import examples, train
 
         kind = ctx.task.inputs["kind"]
+        inputs = ctx.task.inputs.get("inputs", "paper")
         work = ctx.work_dir or ctx.out_dir / ".work"
         folders = {k: Path(v) for k, v in ctx.task.upstream.items()}
         # One preparation for every network of the stage, named by the code that makes it.
@@ -84,6 +97,8 @@ class TrainRStage(Stage):
             [Path(examples.__file__), Path(train.__file__)])
         train_files = prepare([folders[f"train/{t}"] for t in ctx.task.inputs["train"]], cache)
         test_files = prepare([folders[f"test/{t}"] for t in ctx.task.inputs["test"]], cache)
+        val_files = prepare([folders[f"validation/{t}"]
+                             for t in ctx.task.inputs.get("validation", [])], cache)
 
         def writer(path: Path) -> Any:
             from torch.utils.tensorboard import SummaryWriter
@@ -91,19 +106,22 @@ class TrainRStage(Stage):
             return SummaryWriter(str(path))
 
         result = train_network(kind, train_files, rcfg, cfg, seed=ctx.seed32("train", kind),
-                               work=work, device=ctx.device, progress=ctx.progress,
-                               writer_factory=writer)
-        meta = {"kind": kind, "config": rcfg.model_dump(mode="json"),
+                               work=work, device=ctx.device, inputs=inputs,
+                               validation=val_files,
+                               progress=ctx.progress, writer_factory=writer)
+        meta = {"kind": kind, "inputs": inputs, "config": rcfg.model_dump(mode="json"),
                 "normalization": result.normalization.to_json(), "steps": result.steps}
         save_weights(ctx.out_dir / WEIGHTS, result.net.cpu(), meta)
         net_scores = evaluate(result.net.to(ctx.device), result.normalization, test_files,
-                              ctx.device)
+                              ctx.device, inputs)
         raw_scores = evaluate(None, None, test_files)
         atomic_write_json(ctx.out_dir / METRICS, {
-            "kind": kind, "network": net_scores, "raw": raw_scores,
+            "kind": kind, "inputs": inputs, "network": net_scores, "raw": raw_scores,
             "train_seconds": result.seconds, "final_loss": result.final_loss,
+            "validation_loss": result.validation_loss,
             "steps": result.steps, "device": ctx.device,
-            "train_crops": len(train_files), "test_crops": len(test_files)})
+            "train_crops": len(train_files), "validation_crops": len(val_files),
+            "test_crops": len(test_files)})
         if (work / "tensorboard").is_dir():
             shutil.copytree(work / "tensorboard", ctx.out_dir / "tensorboard")
 

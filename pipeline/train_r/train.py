@@ -27,9 +27,10 @@ import torch
 
 from pipeline.manifest.schema import RNetworkConfig, TrainRConfig
 from pipeline.networks import make_r_network
+from pipeline.networks.inputs import Normalization
 from pipeline.runner.checkpoint import load_checkpoint, save_checkpoint
 from pipeline.storage import atomic_write_bytes
-from pipeline.train_r.examples import G_CHANNELS, R_CHANNELS, CropExamples, crop_examples
+from pipeline.train_r.examples import INPUTS, CropExamples, crop_examples, select_inputs
 from pipeline.train_r.loss import LOSSES
 
 # Channels of G whose sign an image flip reverses: x- and y-gradients (examples.geometry order:
@@ -39,26 +40,6 @@ FLIP_X = [4, 5, 6, 14, 15, 16, 22, 24]
 FLIP_Y = [7, 8, 9, 17, 18, 19, 23, 25]
 NORM_CROPS = 16
 HALF = ("g", "r", "target")
-
-
-@dataclass(frozen=True)
-class Normalization:
-    """Per-channel standardization of G, measured on the first training crops."""
-
-    mean: np.ndarray
-    std: np.ndarray
-
-    def to_json(self) -> dict[str, list[float]]:
-        return {"mean": self.mean.tolist(), "std": self.std.tolist()}
-
-    @classmethod
-    def from_json(cls, d: dict[str, list[float]]) -> Normalization:
-        return cls(np.asarray(d["mean"], np.float32), np.asarray(d["std"], np.float32))
-
-    def apply(self, g: torch.Tensor) -> torch.Tensor:
-        m = torch.as_tensor(self.mean, device=g.device)[None, :, None, None]
-        s = torch.as_tensor(self.std, device=g.device)[None, :, None, None]
-        return (g - m) / s
 
 
 def prepare(crops: list[Path], folder: Path) -> list[Path]:
@@ -103,28 +84,35 @@ class ExampleStore:
         if i in self._cache:
             self._cache.move_to_end(i)
             return self._cache[i]
-        ex = CropExamples.load(self.files[i])
+        ex = CropExamples.load(self.files[i], half=True)
         self._cache[i] = ex
         if len(self._cache) > self.cached:
             self._cache.popitem(last=False)
         return ex
 
-    def batch(self, picks: np.ndarray) -> dict[str, np.ndarray]:
-        """Stacked arrays of examples ``picks`` (rows of ``index``)."""
+    def batch(self, picks: np.ndarray, inputs: str = "extended") -> dict[str, np.ndarray]:
+        """Stacked arrays of examples ``picks`` (rows of ``index``), with the channels of
+        input set ``inputs``."""
         parts = [(self.crop(int(i)), int(j)) for i, j in self.index[picks]]
-        return {k: np.stack([getattr(c, k)[j] for c, j in parts])
-                for k in ("g", "r", "target", "mask", "wrap")}
+        out = {k: np.stack([getattr(c, k)[j] for c, j in parts])
+               for k in ("g", "r", "target", "mask", "wrap")}
+        for k in HALF:
+            out[k] = out[k].astype(np.float32)
+        out["g"], out["r"] = select_inputs(out["g"], out["r"], inputs)
+        return out
 
 
-def measure_normalization(store: ExampleStore) -> Normalization:
-    total = np.zeros(G_CHANNELS)
-    sq = np.zeros(G_CHANNELS)
+def measure_normalization(store: ExampleStore, inputs: str = "extended") -> Normalization:
+    channels = INPUTS[inputs][0]
+    total = np.zeros(channels)
+    sq = np.zeros(channels)
     n = 0.0
     for i in range(min(NORM_CROPS, len(store.files))):
         ex = store.crop(i)
+        g = ex.g[:, :channels].astype(np.float32)
         m = ex.mask[:, None]
-        total += (ex.g * m).sum((0, 2, 3))
-        sq += (ex.g.astype(np.float64) ** 2 * m).sum((0, 2, 3))
+        total += (g * m).sum((0, 2, 3))
+        sq += (g.astype(np.float64) ** 2 * m).sum((0, 2, 3))
         n += float(m.sum())
     mean = total / max(n, 1.0)
     std = np.sqrt(np.maximum(sq / max(n, 1.0) - mean ** 2, 0.0))
@@ -161,18 +149,50 @@ class TrainResult:
     steps: int
     seconds: float
     final_loss: float
+    validation_loss: float | None = None
+    """The loss on the validation sample after the last step (None: no validation split)."""
+
+
+VALIDATION_EXAMPLES = 32
+
+
+def validation_batch(files: list[Path], inputs: str, seed: int) -> dict[str, np.ndarray] | None:
+    """A fixed sample of the validation split's examples (None without a validation split)."""
+    if not files:
+        return None
+    store = ExampleStore(files, len(files))
+    rng = np.random.default_rng([seed, 1])
+    picks = rng.choice(len(store.index), min(VALIDATION_EXAMPLES, len(store.index)),
+                       replace=False)
+    return store.batch(np.sort(picks), inputs)
+
+
+@torch.no_grad()
+def validation_loss(net: torch.nn.Module, norm: Normalization, batch: dict[str, np.ndarray],
+                    loss_fn: Callable[..., torch.Tensor], device: str) -> float:
+    net.eval()
+    total, n = 0.0, len(batch["wrap"])
+    for i in range(0, n, 8):
+        x = to_tensors({k: v[i:i + 8] for k, v in batch.items()}, device)
+        total += float(loss_fn(net(norm.apply(x["g"]), x["r"], x["wrap"]), x["target"],
+                               x["mask"])) * len(x["wrap"])
+    net.train()
+    return total / max(n, 1)
 
 
 def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: TrainRConfig, *,
-                  seed: int, work: Path, device: str = "cpu",
+                  seed: int, work: Path, device: str = "cpu", inputs: str = "paper",
+                  validation: list[Path] | None = None,
                   progress: Callable[..., Any] | None = None,
                   writer_factory: Callable[[Path], Any] | None = None) -> TrainResult:
-    """Train ``kind`` on the prepared example ``files``; resume from ``work``'s checkpoint."""
+    """Train ``kind`` on input set ``inputs`` of the prepared example ``files``; resume from
+    ``work``'s checkpoint. With ``validation`` files, the loss on a fixed sample of their
+    examples is logged at every checkpoint (``loss/validation``)."""
     store = ExampleStore(files, cfg.cached_crops)
     if len(store.index) == 0:
         raise ValueError("the train split has no examples")
     torch.manual_seed(seed % 2**63)
-    net = make_r_network(rcfg, kind, G_CHANNELS, R_CHANNELS).to(device)
+    net = make_r_network(rcfg, kind, *INPUTS[inputs]).to(device)
     opt = torch.optim.Adam(net.parameters(), lr=rcfg.learning_rate)
     loss_fn = LOSSES[cfg.loss]
     start, norm = 0, None
@@ -185,14 +205,15 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
         torch.set_rng_state(ck["torch_rng"])
         norm = Normalization(ck["norm_mean"].numpy(), ck["norm_std"].numpy())
     if norm is None:
-        norm = measure_normalization(store)
+        norm = measure_normalization(store, inputs)
     writer = writer_factory(work / "tensorboard") if writer_factory else None
+    val = validation_batch(validation or [], inputs, seed)
     t0, pixels, last_loss = time.perf_counter(), 0.0, float("nan")
     bar = progress(total=cfg.steps, desc=kind, initial=start) if progress else None
     for step in range(start, cfg.steps):
         rng = np.random.default_rng([seed, step])
         picks = rng.integers(0, len(store.index), cfg.batch_size)
-        b = store.batch(picks)
+        b = store.batch(picks, inputs)
         if cfg.augment:
             b = augment(b, rng)
         x = to_tensors(b, device)
@@ -201,6 +222,8 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
         loss = loss_fn(pred, x["target"], x["mask"])
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        if cfg.clip_grad_norm:
+            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.clip_grad_norm)
         opt.step()
         last_loss = float(loss.detach())
         if not np.isfinite(last_loss):
@@ -213,11 +236,15 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
             writer.add_scalar("lr", opt.param_groups[0]["lr"], done)
             writer.add_scalar("throughput/pixels_per_s", pixels / dt, done)
         if done % cfg.checkpoint_every == 0 or done == cfg.steps:
+            if writer is not None and val is not None:
+                writer.add_scalar("loss/validation",
+                                  validation_loss(net, norm, val, loss_fn, device), done)
             buf = io.BytesIO()
             torch.save({"net": net.state_dict(), "opt": opt.state_dict(),
                         "torch_rng": torch.get_rng_state(),
                         "norm_mean": torch.as_tensor(norm.mean),
                         "norm_std": torch.as_tensor(norm.std), "kind": kind,
+                        "inputs": inputs,
                         "config": rcfg.model_dump_json(), "train": cfg.model_dump_json()}, buf)
             save_checkpoint(work, done, buf.getvalue())
         if bar is not None:
@@ -226,4 +253,6 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
         bar.close()
     if writer is not None:
         writer.close()
-    return TrainResult(net, norm, cfg.steps, time.perf_counter() - t0, last_loss)
+    seconds = time.perf_counter() - t0
+    final_val = validation_loss(net, norm, val, loss_fn, device) if val is not None else None
+    return TrainResult(net, norm, cfg.steps, seconds, last_loss, final_val)

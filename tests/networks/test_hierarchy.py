@@ -197,3 +197,26 @@ def test_mismatched_inputs_are_refused(tiles):
         reconstruct_hierarchy(Identity(), torch.zeros(3, 2, H, W), hs, [ss[0], ss[0], ss[2]])
     with pytest.raises(ValueError, match="pixels"):
         reconstruct_hierarchy(Identity(), torch.zeros(3, 2, W, W), hs, ss)
+
+
+def test_a_trained_network_runs_on_whole_hierarchies_through_its_input_encoding(tiles):
+    # The path train_q and eval take: linear leaf samples in, radiance out, scale-equivariant
+    # (the encoding divides by the tile's scale and the decoding multiplies it back).
+    import numpy as np
+
+    from pipeline.networks.inputs import INPUTS, Normalization, RadianceReconstructor, linear_encode
+
+    hs, ss = tiles
+    torch.manual_seed(0)
+    net = make_r_network(TINY, "image-direction", *INPUTS["extended"])
+    rec = RadianceReconstructor(net, Normalization(np.zeros(32, np.float32),
+                                                   np.ones(32, np.float32)), "extended")
+    g = torch.randn(len(hs), 32, H, W, generator=torch.Generator().manual_seed(1))
+    with torch.no_grad():
+        out = reconstruct_hierarchy(rec, g, hs, ss, encode=linear_encode).values
+        brighter = [LeafSamples(s.mean * 1e4, s.var * 1e8, s.count) for s in ss]
+        g2 = g.clone()
+        g2[:, 24:26] *= 1e4  # the radiance gradients scale with the radiance
+        out2 = reconstruct_hierarchy(rec, g2, hs, brighter, encode=linear_encode).values
+    assert torch.isfinite(out).all() and (out >= 0).all() and out.abs().sum() > 0
+    torch.testing.assert_close(out2, out * 1e4, rtol=3e-3, atol=1e-2)  # float32

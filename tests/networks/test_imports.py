@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pipeline.networks
 
-ALLOWED_PIPELINE = ("pipeline.networks", "pipeline.manifest.schema", "pipeline.directions")
+ALLOWED_PIPELINE = ("pipeline.networks", "pipeline.manifest.schema", "pipeline.directions",
+                    "pipeline.imaging")
 ALLOWED_OTHER = {"torch", "numpy", "safetensors", "json", "pathlib", "typing", "collections",
                  "dataclasses", "__future__"}
 

@@ -54,8 +54,9 @@ def _fit(loss_name: str) -> float:
 
 
 @pytest.mark.slow
-def test_l2_recovers_the_clean_field_from_noisy_targets():
-    assert _fit("l2") == pytest.approx(1.0, abs=0.06)
+@pytest.mark.parametrize("loss", ["rel-l2", "l2"])
+def test_unbiased_losses_recover_the_clean_field_from_noisy_targets(loss):
+    assert _fit(loss) == pytest.approx(1.0, abs=0.06)
 
 
 @pytest.mark.slow

@@ -114,3 +114,63 @@ def test_a_crop_without_valid_pixels_is_left_out(mi, tmp_path):
     assert prepare([folder], tmp_path / "prepared") == []
     assert prepare([folder], tmp_path / "prepared") == []  # remembered, not prepared again
     assert list((tmp_path / "prepared").glob("*.empty"))
+
+
+@pytest.mark.slow
+def test_the_reconstructor_on_linear_statistics_matches_the_training_examples(hdr_crops):
+    # What eval and train_q run (linear sample statistics in, radiance out) must be exactly
+    # the network the training saw (the prepared, normalized examples).
+    from pipeline.groundtruth import G_LAYERS, open_crop
+    from pipeline.imaging import LUMINANCE
+    from pipeline.networks import make_r_network
+    from pipeline.networks.inputs import (
+        INPUTS,
+        Normalization,
+        RadianceReconstructor,
+        geometry,
+        reference_depth,
+        scale_floor,
+    )
+    from pipeline.train_r.evaluate import predict
+    from pipeline.train_r.examples import tile_geometry
+
+    folder = hdr_crops[1e5]
+    crop, ex = open_crop(folder), crop_examples(folder)
+    torch.manual_seed(0)
+    net = make_r_network(RCFG, "image-direction", *INPUTS["extended"])
+    rng = np.random.default_rng(0)
+    norm = Normalization(rng.normal(0, 0.1, 32).astype(np.float32),
+                         rng.uniform(0.5, 2, 32).astype(np.float32))
+    pred, _ = predict(net, norm, ex, inputs="extended")
+    feats, tile = crop.features, np.asarray(crop.group["tile_of_pixel"][:])
+    bufs = [crop.buffer(spb, d) for spb, d in crop.buffers()]
+    brightest = max(float(np.max(b.mean.astype(np.float64) @ LUMINANCE)) for b in bufs)
+    rec = RadianceReconstructor(net, norm, "extended", scale_floor(brightest))
+    geo = np.concatenate([geometry(feats, G_LAYERS), np.zeros((2,) + feats["mask"].shape),
+                          tile_geometry(crop, reference_depth(feats))], 0)
+    n, checked = 0, 0
+    for b in bufs:
+        pid = b.parents[tile]
+        count = b.count if b.count is not None else np.full(b.var.shape, b.spb)
+        for k in range(pid.shape[1]):
+            ok = pid[:, k, 0] >= 0
+            if not ok.any():
+                continue
+            if n % 3 == 0:  # a sample of the examples, every buffer and slot kind
+                stats = np.concatenate([b.mean[:, k], b.var[:, k, :, None],
+                                        count[:, k, :, None]], -1)
+                g = geo.copy()
+                g[24:26] = b.radiance_grad.transpose(2, 0, 1)
+                tiles = crop.to_image(np.where(ok, tile, -1), fill=-1)
+                with torch.no_grad():
+                    y = rec(torch.as_tensor(g[None], dtype=torch.float32),
+                            torch.as_tensor(crop.to_image(stats).transpose(2, 3, 0, 1)[None],
+                                            dtype=torch.float32),
+                            torch.as_tensor(ex.wrap[n:n + 1]), torch.as_tensor(tiles[None]))
+                want = pred[n] * ex.scale[n][None, None]
+                m = ex.mask[n][None, None]
+                np.testing.assert_allclose(y[0].numpy() * m, want * m, rtol=2e-3,
+                                           atol=2e-3 * float(want.max()))
+                checked += 1
+            n += 1
+    assert n == len(ex.wrap) and checked >= 3
