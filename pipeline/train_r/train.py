@@ -42,6 +42,17 @@ NORM_CROPS = 16
 HALF = ("g", "r", "target")
 
 
+def storable(name: str, a: np.ndarray) -> np.ndarray:
+    """``a`` as stored in a prepared file: half precision for the inputs (log-encoded) and
+    the targets (half the disk and the cache), unless a value would overflow it (a GT block
+    above 65504 times its tile's scale: a light the samples missed), then float32."""
+    if name not in HALF:
+        return a
+    with np.errstate(over="ignore"):
+        half = a.astype(np.float16)
+    return half if np.isfinite(half).all() or not np.isfinite(a).all() else a
+
+
 def prepare(crops: list[Path], folder: Path) -> list[Path]:
     """Prepared example files of ``crops`` in ``folder`` (made where missing; atomic). A crop
     with no example (no valid pixel: sky, or an emitter seen directly) is left out, and a marker
@@ -57,10 +68,7 @@ def prepare(crops: list[Path], folder: Path) -> list[Path]:
                 atomic_write_bytes(empty, b"")
                 continue
             buf = io.BytesIO()
-            # Half precision on disk (the inputs are log-encoded, the targets clipped at
-            # loss.TARGET_CLIP < 65504): half the disk and the cache of float32.
-            np.savez(buf, **{k: (getattr(ex, k).astype(np.float16) if k in HALF
-                                 else getattr(ex, k)) for k in ex.__dataclass_fields__})
+            np.savez(buf, **{k: storable(k, getattr(ex, k)) for k in ex.__dataclass_fields__})
             atomic_write_bytes(path, buf.getvalue())
         if path.is_file():
             out.append(path)

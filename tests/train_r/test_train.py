@@ -174,3 +174,14 @@ def test_the_reconstructor_on_linear_statistics_matches_the_training_examples(hd
                 checked += 1
             n += 1
     assert n == len(ex.wrap) and checked >= 3
+
+
+def test_prepared_targets_beyond_half_precision_are_kept_in_float32():
+    from pipeline.train_r.train import storable
+
+    small = np.array([1.0, 3e4], np.float32)
+    big = np.array([1.0, 1e6], np.float32)  # a block 1e6 times its tile's scale
+    assert storable("target", small).dtype == np.float16
+    kept = storable("target", big)
+    assert kept.dtype == np.float32 and np.isfinite(kept).all()
+    assert storable("scale", big).dtype == np.float32  # not a half-precision field
