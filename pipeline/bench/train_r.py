@@ -22,7 +22,7 @@ from pipeline.networks import make_r_network
 def bench_train_r(manifest: Manifest, *, steps: int = 10, repeats: int = 5,
                   threads: int | None = None, device: str = "cpu",
                   kinds: list[str] | None = None) -> dict[str, Any]:
-    from pipeline.train_r.examples import G_CHANNELS, R_CHANNELS
+    from pipeline.networks.inputs import G_CHANNELS, R_CHANNELS  # the paper's input set
     from pipeline.train_r.loss import LOSSES
 
     if threads:

@@ -14,8 +14,8 @@ radiance over the whole square, i.e. irradiance over pi; ``CropExamples.referenc
 changes with spb (one sample that finds a light makes a tile's ``s`` huge and every child
 "dark"), which would score each spb in its own units; and a parent's own GT value can be 0. The
 errors are grouped by (samples per block, depth); the raw sample means (``raw``, the no-network
-baseline) are scored the same way. The GT is itself an
-estimate, so both include its noise; the dataset card states that noise per depth.
+baseline) are scored the same way. The GT is itself an estimate, so both include its noise;
+the dataset card states that noise per depth.
 """
 
 from __future__ import annotations

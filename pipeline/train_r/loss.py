@@ -29,7 +29,8 @@ import torch
 
 TARGET_CLIP = 1e3
 REL_EPS = 0.01
-"""In the tile's normalized units; the evaluation's block rMSE uses the same."""
+"""In the tile's normalized units (the evaluation floors at 0.01 times the pixel's GT level
+squared instead: the GT may not weigh the loss)."""
 
 
 def l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

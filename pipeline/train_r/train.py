@@ -216,6 +216,7 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
         norm = measure_normalization(store, inputs)
     writer = writer_factory(work / "tensorboard") if writer_factory else None
     val = validation_batch(validation or [], inputs, seed)
+    val_loss: float | None = None
     t0, pixels, last_loss = time.perf_counter(), 0.0, float("nan")
     bar = progress(total=cfg.steps, desc=kind, initial=start) if progress else None
     for step in range(start, cfg.steps):
@@ -244,9 +245,10 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
             writer.add_scalar("lr", opt.param_groups[0]["lr"], done)
             writer.add_scalar("throughput/pixels_per_s", pixels / dt, done)
         if done % cfg.checkpoint_every == 0 or done == cfg.steps:
-            if writer is not None and val is not None:
-                writer.add_scalar("loss/validation",
-                                  validation_loss(net, norm, val, loss_fn, device), done)
+            if val is not None:
+                val_loss = validation_loss(net, norm, val, loss_fn, device)
+                if writer is not None:
+                    writer.add_scalar("loss/validation", val_loss, done)
             buf = io.BytesIO()
             torch.save({"net": net.state_dict(), "opt": opt.state_dict(),
                         "torch_rng": torch.get_rng_state(),
@@ -261,6 +263,6 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
         bar.close()
     if writer is not None:
         writer.close()
-    seconds = time.perf_counter() - t0
-    final_val = validation_loss(net, norm, val, loss_fn, device) if val is not None else None
-    return TrainResult(net, norm, cfg.steps, seconds, last_loss, final_val)
+    if val is not None and val_loss is None:  # resumed at the last step: nothing ran
+        val_loss = validation_loss(net, norm, val, loss_fn, device)
+    return TrainResult(net, norm, cfg.steps, time.perf_counter() - t0, last_loss, val_loss)
