@@ -19,6 +19,9 @@ applying it to every internal node. ``reconstruct_hierarchy`` does that for a ba
   place of the zeros. The training buffers give every child samples, so a zero there would be a
   dark block the network never saw; the parent's value is the best estimate of the child that the
   hierarchy has. Empty children of a root stay zeros (nothing is known there).
+- **uncovered children** (``normals``): given each pixel's normal in its tile's frame, every
+  decoded child value is multiplied by the child's fraction above the pixel's own surface
+  (``networks.coverage``), as in training: the field is 0 below the surface.
 - **output**: a ``Reconstruction``: the decoded value of every block of every tile (every child
   entry of ``HierarchyLayout``), per pixel, with the leaves' values in canonical leaf order - what
   ``pipeline.directions.guiding`` takes - and the internal nodes' values.
@@ -33,11 +36,14 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
+from pipeline.directions import blocks as B
 from pipeline.directions.blocks import CHILDREN
 from pipeline.directions.hierarchy import Hierarchy
 from pipeline.networks.blockstats import ChildStats, LeafSamples, child_stats
+from pipeline.networks.coverage import covered_fraction
 from pipeline.networks.layout import HierarchyLayout
 
 Network = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
@@ -106,11 +112,23 @@ def _from_maps(x: torch.Tensor) -> torch.Tensor:
     return x.reshape(n, CHILDREN, c, h * w).permute(3, 0, 1, 2).reshape(h * w, n * CHILDREN, c)
 
 
+def _coverage(layout: HierarchyLayout, normals: np.ndarray, lo: int, hi: int) -> torch.Tensor:
+    """(n, 16, H, W) covered fraction of the children of nodes ``lo:hi`` at every pixel."""
+    cd, cu, cv = B.children(layout.node_depth[lo:hi], layout.node_iu[lo:hi],
+                            layout.node_iv[lo:hi])  # (n, 16)
+    tiles = layout.node_tile[lo:hi]
+    c = covered_fraction(normals[tiles], cd[:, None, None], cu[:, None, None],
+                         cv[:, None, None])  # (n, H, W, 16)
+    return torch.from_numpy(np.ascontiguousarray(c.transpose(0, 3, 1, 2)))
+
+
 def reconstruct_hierarchy(net: Network, g: torch.Tensor, hierarchies: Sequence[Hierarchy],
                           samples: Sequence[LeafSamples], *, encode: Encode | None = None,
                           decode: Decode | None = None, fill_empty: bool = True,
+                          normals: torch.Tensor | None = None,
                           max_nodes_per_call: int | None = None) -> Reconstruction:
-    """Reconstruct every block of every tile's hierarchy, top-down (module docstring)."""
+    """Reconstruct every block of every tile's hierarchy, top-down (module docstring).
+    ``normals`` (T, 3, H, W): each pixel's unit normal in its tile's frame (zero: padding)."""
     if g.ndim != 4 or g.shape[0] != len(hierarchies):
         raise ValueError(f"g must be (T, G, H, W) with T = {len(hierarchies)} tiles, "
                          f"got {tuple(g.shape)}")
@@ -122,6 +140,11 @@ def reconstruct_hierarchy(net: Network, g: torch.Tensor, hierarchies: Sequence[H
     stats = child_stats(layout, samples, device=dev, dtype=g.dtype)
     if stats.mean.shape[0] != h * w:
         raise ValueError(f"samples have {stats.mean.shape[0]} pixels, g has {h} x {w}")
+    if normals is not None and tuple(normals.shape) != (len(hierarchies), 3, h, w):
+        raise ValueError(f"normals must be ({len(hierarchies)}, 3, {h}, {w}), "
+                         f"got {tuple(normals.shape)}")
+    pixel_normals = (None if normals is None
+                     else normals.detach().permute(0, 2, 3, 1).cpu().numpy())  # (T, H, W, 3)
     node_tile = torch.as_tensor(layout.node_tile, device=dev)
     zero = torch.zeros((), device=dev, dtype=g.dtype)
     outs: list[torch.Tensor] = []  # per depth: (P, 16 N_d, 3) linear values
@@ -145,6 +168,9 @@ def reconstruct_hierarchy(net: Network, g: torch.Tensor, hierarchies: Sequence[H
             r = encode(_to_maps(mean[:, sl], h, w), _to_maps(var[:, sl, None], h, w),
                        _to_maps(count[:, sl, None], h, w), tile)
             wrap = torch.full((hi - lo,), depth == 0, dtype=torch.bool, device=dev)
-            parts.append(_from_maps(decode(net(g[tile], r, wrap), tile)))
+            out = decode(net(g[tile], r, wrap), tile)
+            if pixel_normals is not None:
+                out = out * _coverage(layout, pixel_normals, lo, hi).to(out)[:, :, None]
+            parts.append(_from_maps(out))
         outs.append(torch.cat(parts, 1) if len(parts) > 1 else parts[0])
     return Reconstruction(layout=layout, values=torch.cat(outs, 1), stats=stats)

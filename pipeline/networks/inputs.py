@@ -39,6 +39,9 @@ INPUTS = {"paper": (G_CHANNELS, R_CHANNELS), "extended": (G_CHANNELS + 6, R_CHAN
 """Input set -> (G channels, channels per child)."""
 GRADIENTS = slice(24, 26)
 """Where the radiance gradients sit among the G channels."""
+TILE_NORMAL = slice(26, 29)
+"""Where the pixel's normal in its tile's frame sits among the extended G channels (the
+``normals`` that ``reconstruct_hierarchy`` multiplies the children's coverage from)."""
 SCALE_MIN = 1e-30
 SCALE_FLOOR = 1e-6
 _POSITION = ("position",)
@@ -140,7 +143,9 @@ class RadianceReconstructor(nn.Module):
     radiance gradients (channels 24-25) still linear, and ``stats`` (B, 16, 5, H, W): per child
     the linear mean RGB, variance and sample count (``reconstruct_hierarchy`` with
     ``linear_encode``). Each example's scale is computed from its inputs as in training (the
-    mean child luminance over the pixels that have samples), floored at ``floor``.
+    mean child luminance over the pixels that have samples), floored at ``floor``. The network
+    was trained on its values times the children's covered fractions: pass
+    ``normals=g[:, TILE_NORMAL]`` to ``reconstruct_hierarchy`` with it.
     """
 
     def __init__(self, net: nn.Module, norm: Normalization, inputs: str = "paper",

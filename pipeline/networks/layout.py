@@ -30,6 +30,10 @@ class HierarchyLayout:
     """(N,) depth of each internal node (global order: by depth, then tile, then canonical)."""
     node_tile: np.ndarray
     """(N,) the tile of each internal node."""
+    node_iu: np.ndarray
+    """(N,) each internal node's block index along u (``pipeline.directions.blocks``)."""
+    node_iv: np.ndarray
+    """(N,) ... and along v."""
     node_child: np.ndarray
     """(N,) the child entry (16 n' + s) that is node n itself; -1 for the roots."""
     depth_start: np.ndarray
@@ -71,10 +75,12 @@ class HierarchyLayout:
         """The layout of one hierarchy per tile."""
         if not hierarchies:
             raise ValueError("need at least one hierarchy")
-        depth_local, tile_local, tables, n_leaves = [], [], [], []
+        depth_local, tile_local, tables, n_leaves, iu_local, iv_local = [], [], [], [], [], []
         for t, h in enumerate(hierarchies):
             d = np.asarray(h.internal[0], dtype=np.int64)
             depth_local.append(d)
+            iu_local.append(np.asarray(h.internal[1], dtype=np.int64))
+            iv_local.append(np.asarray(h.internal[2], dtype=np.int64))
             tile_local.append(np.full(d.size, t, dtype=np.int64))
             tables.append(np.asarray(h.node_table, dtype=np.int64))
             n_leaves.append(h.n_leaves)
@@ -98,5 +104,7 @@ class HierarchyLayout:
         node_depth = depth_cat[order]
         depth_start = np.searchsorted(node_depth, np.arange(int(node_depth.max()) + 2))
         return cls(node_depth=node_depth, node_tile=np.concatenate(tile_local)[order],
+                   node_iu=np.concatenate(iu_local)[order],
+                   node_iv=np.concatenate(iv_local)[order],
                    node_child=node_child, depth_start=depth_start.astype(np.int64),
                    tile_nodes=tuple(tile_nodes), leaf_child=leaf_child, leaf_start=leaf_start)

@@ -46,8 +46,8 @@ def raw_means(ex: CropExamples) -> np.ndarray:
 def predict(net: torch.nn.Module, norm: Normalization, ex: CropExamples, device: str = "cpu",
             inputs: str = "paper", batch: int = 16) -> tuple[np.ndarray, float]:
     """The network's child values for every example of a crop (clamped at 0: radiance is not
-    negative, and the clamp can only bring a value nearer its target), and the seconds it
-    took."""
+    negative, and the clamp can only bring a value nearer its target; times the children's
+    covered fractions, as in training), and the seconds it took."""
     net.eval()
     out, t = [], 0.0
     for i in range(0, len(ex.wrap), batch):
@@ -57,7 +57,8 @@ def predict(net: torch.nn.Module, norm: Normalization, ex: CropExamples, device:
         r = torch.as_tensor(np.ascontiguousarray(r_), device=device)
         w = torch.as_tensor(ex.wrap[sl], device=device)
         t0 = time.perf_counter()
-        y = net(norm.apply(g), r, w).clamp(min=0)
+        c = torch.as_tensor(ex.coverage[sl], device=device)
+        y = net(norm.apply(g), r, w).clamp(min=0) * c[:, :, None]
         if device.startswith("cuda"):
             torch.cuda.synchronize()
         t += time.perf_counter() - t0

@@ -23,6 +23,7 @@ import numpy as np
 from pipeline.directions import blocks as B
 from pipeline.groundtruth import G_LAYERS, Crop, block_means, open_crop
 from pipeline.imaging import LUMINANCE
+from pipeline.networks.coverage import covered_fraction
 from pipeline.networks.inputs import (
     INPUTS,
     encode_children,
@@ -58,6 +59,10 @@ class CropExamples:
     """(N, H, W) float32 the pixel's GT mean radiance over the whole square (luminance; its
     irradiance over pi) divided by the scale: the evaluation's reference level, the same for
     every buffer and depth of a pixel."""
+    coverage: np.ndarray
+    """(N, 16, H, W) float32 the fraction of each child above the pixel's own surface
+    (``networks.coverage``): the GT is 0 on the rest, so the network's value is multiplied
+    by it (training and every reconstruction)."""
     mask: np.ndarray
     """(N, H, W) bool: a valid pixel whose tile holds a parent in this slot."""
     wrap: np.ndarray
@@ -96,6 +101,7 @@ def crop_examples(folder: str | Path) -> CropExamples | None:
     feats = crop.features
     pix = crop.pixels
     tile = np.asarray(crop.group["tile_of_pixel"][:])
+    normal = crop.tile_frame().normal  # (V, 3) each pixel's normal in its tile's frame
     geo = geometry(feats, G_LAYERS)
     extra = tile_geometry(crop, reference_depth(feats))
     field = crop.gt(slice(None))  # (V, G, G, 3), decoded once
@@ -113,8 +119,9 @@ def crop_examples(folder: str | Path) -> CropExamples | None:
         grid = pyramid[b.depth]
         pid = b.parents[tile]  # (V, K, 3) each pixel's tile's parents
         has = pid[..., 0] >= 0
-        _, cu, cv = B.children(np.maximum(pid[..., 0], 0), np.maximum(pid[..., 1], 0),
-                               np.maximum(pid[..., 2], 0))  # (V, K, 16)
+        cd, cu, cv = B.children(np.maximum(pid[..., 0], 0), np.maximum(pid[..., 1], 0),
+                                np.maximum(pid[..., 2], 0))  # (V, K, 16)
+        cover = covered_fraction(normal[:, None], cd, cu, cv)  # (V, K, 16)
         v_idx = np.arange(len(pix))[:, None, None]
         target = grid[v_idx, cu, cv]  # (V, K, 16, 3)
         # The tile's scale: the mean luminance of its pixels' sample means in the parent.
@@ -139,6 +146,7 @@ def crop_examples(folder: str | Path) -> CropExamples | None:
             out["r"].append(crop.to_image(r[:, k]).transpose(2, 3, 0, 1))
             out["target"].append(crop.to_image(target[:, k] / s[:, k])
                                  .transpose(2, 3, 0, 1))
+            out["coverage"].append(crop.to_image(cover[:, k]).transpose(2, 0, 1))
             out["scale"].append(crop.to_image(scale[:, k]))
             out["reference"].append(crop.to_image(level / scale[:, k]))
             out["mask"].append(crop.to_image(ok))
@@ -149,6 +157,6 @@ def crop_examples(folder: str | Path) -> CropExamples | None:
     if not out["g"]:
         return None
     arrays = {k: np.stack(v) for k, v in out.items()}
-    for k in ("g", "r", "target", "scale", "reference"):
+    for k in ("g", "r", "target", "scale", "reference", "coverage"):
         arrays[k] = np.nan_to_num(arrays[k].astype(np.float32), nan=0.0, posinf=0.0)
     return CropExamples(**arrays)

@@ -39,7 +39,7 @@ from pipeline.train_r.loss import LOSSES
 FLIP_X = [4, 5, 6, 14, 15, 16, 22, 24]
 FLIP_Y = [7, 8, 9, 17, 18, 19, 23, 25]
 NORM_CROPS = 16
-HALF = ("g", "r", "target")
+HALF = ("g", "r", "target", "coverage")
 
 
 def storable(name: str, a: np.ndarray) -> np.ndarray:
@@ -103,7 +103,7 @@ class ExampleStore:
         input set ``inputs``."""
         parts = [(self.crop(int(i)), int(j)) for i, j in self.index[picks]]
         out = {k: np.stack([getattr(c, k)[j] for c, j in parts])
-               for k in ("g", "r", "target", "mask", "wrap")}
+               for k in ("g", "r", "target", "coverage", "mask", "wrap")}
         for k in HALF:
             out[k] = out[k].astype(np.float32)
         out["g"], out["r"] = select_inputs(out["g"], out["r"], inputs)
@@ -130,20 +130,18 @@ def measure_normalization(store: ExampleStore, inputs: str = "extended") -> Norm
 
 def augment(b: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, np.ndarray]:
     """Image flips (gradient channels change sign) and an RGB permutation per example."""
-    g, r, t, m = (b[k].copy() for k in ("g", "r", "target", "mask"))
+    g, r, t, c, m = (b[k].copy() for k in ("g", "r", "target", "coverage", "mask"))
     for e in range(len(g)):
         if rng.random() < 0.5:
-            g[e], r[e], t[e], m[e] = g[e][..., ::-1], r[e][..., ::-1], t[e][..., ::-1], \
-                m[e][..., ::-1]
+            g[e], r[e], t[e], c[e], m[e] = (a[e][..., ::-1] for a in (g, r, t, c, m))
             g[e][FLIP_X] *= -1
         if rng.random() < 0.5:
-            g[e], r[e], t[e], m[e] = g[e][..., ::-1, :], r[e][..., ::-1, :], \
-                t[e][..., ::-1, :], m[e][..., ::-1, :]
+            g[e], r[e], t[e], c[e], m[e] = (a[e][..., ::-1, :] for a in (g, r, t, c, m))
             g[e][FLIP_Y] *= -1
         perm = rng.permutation(3)
         r[e][:, :3] = r[e][:, perm]
         t[e] = t[e][:, perm]
-    return {**b, "g": g, "r": r, "target": t, "mask": m}
+    return {**b, "g": g, "r": r, "target": t, "coverage": c, "mask": m}
 
 
 def to_tensors(b: dict[str, np.ndarray], device: str) -> dict[str, torch.Tensor]:
@@ -175,6 +173,13 @@ def validation_batch(files: list[Path], inputs: str, seed: int) -> dict[str, np.
     return store.batch(np.sort(picks), inputs)
 
 
+def covered(net: torch.nn.Module, norm: Normalization, x: dict[str, torch.Tensor]
+            ) -> torch.Tensor:
+    """The network's child values times the children's covered fractions (the GT is 0 below
+    the pixel's surface, ``networks.coverage``)."""
+    return net(norm.apply(x["g"]), x["r"], x["wrap"]) * x["coverage"][:, :, None]
+
+
 @torch.no_grad()
 def validation_loss(net: torch.nn.Module, norm: Normalization, batch: dict[str, np.ndarray],
                     loss_fn: Callable[..., torch.Tensor], device: str) -> float:
@@ -182,8 +187,7 @@ def validation_loss(net: torch.nn.Module, norm: Normalization, batch: dict[str, 
     total, n = 0.0, len(batch["wrap"])
     for i in range(0, n, 8):
         x = to_tensors({k: v[i:i + 8] for k, v in batch.items()}, device)
-        total += float(loss_fn(net(norm.apply(x["g"]), x["r"], x["wrap"]), x["target"],
-                               x["mask"])) * len(x["wrap"])
+        total += float(loss_fn(covered(net, norm, x), x["target"], x["mask"])) * len(x["wrap"])
     net.train()
     return total / max(n, 1)
 
@@ -227,8 +231,7 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
             b = augment(b, rng)
         x = to_tensors(b, device)
         net.train()
-        pred = net(norm.apply(x["g"]), x["r"], x["wrap"])
-        loss = loss_fn(pred, x["target"], x["mask"])
+        loss = loss_fn(covered(net, norm, x), x["target"], x["mask"])
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.clip_grad_norm:

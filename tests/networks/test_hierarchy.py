@@ -9,6 +9,7 @@ import torch
 from pipeline.directions import blocks as B
 from pipeline.directions.hierarchy import Hierarchy
 from pipeline.networks.blockstats import LeafSamples, child_stats
+from pipeline.networks.coverage import covered_fraction
 from pipeline.networks.hierarchy import reconstruct_hierarchy
 from pipeline.networks.layout import HierarchyLayout
 from pipeline.networks.rnet import make_r_network
@@ -187,6 +188,31 @@ def test_encode_and_decode_are_applied_with_the_tile_index(tiles):
     assert torch.equal(torch.cat(seen), torch.as_tensor(rec.layout.node_tile))
     for t, s in enumerate(ss):
         assert np.allclose(rec.leaf_values(t).numpy(), s.mean, rtol=1e-4)
+
+
+def test_children_below_the_pixels_surface_are_multiplied_by_their_coverage(tiles):
+    """With each pixel's normal in the tile frame, every block's value is the unmasked value
+    times the fraction of it above the pixel's surface: 0 for a pixel facing away."""
+    hs, ss = tiles
+    rng = np.random.default_rng(5)
+    n = rng.normal(size=(len(hs), 3, H, W))
+    n[:, 2] = np.abs(n[:, 2])
+    n[0, :, 0, 0] = (0.0, 0.0, -1.0)  # tile 0's first pixel faces away from its tile
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    normals = torch.as_tensor(n, dtype=torch.float32)
+    g = torch.zeros(len(hs), 2, H, W)
+    plain = reconstruct_hierarchy(Identity(), g, hs, ss, fill_empty=False)
+    masked = reconstruct_hierarchy(Identity(), g, hs, ss, fill_empty=False, normals=normals)
+    for t, h in enumerate(hs):
+        d, iu, iv = h.leaves
+        cover = covered_fraction(n[t].transpose(1, 2, 0).reshape(P, 3), d, iu, iv)
+        want = plain.leaf_values(t).numpy() * cover[..., None]
+        got = masked.leaf_values(t).numpy()
+        assert np.allclose(got, want, rtol=1e-4, atol=1e-6), np.abs(got - want).max()
+    assert masked.leaf_values(0)[0].abs().max() == 0
+    assert (masked.values < plain.values - 1e-6).any()  # some pixel is tilted: it changes
+    with pytest.raises(ValueError, match="normals"):
+        reconstruct_hierarchy(Identity(), g, hs, ss, normals=normals[:, :, :1])
 
 
 def test_mismatched_inputs_are_refused(tiles):

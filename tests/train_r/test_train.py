@@ -18,6 +18,7 @@ from tests.groundtruth.test_stability import (
     _manifest,
     _run,
     background_only,
+    corner,
     tiny_light_room,
 )
 
@@ -43,13 +44,31 @@ def hdr_crops(mi, tmp_path_factory):
 def test_examples_are_finite_and_scale_free(hdr_crops):
     bright, dark = (crop_examples(hdr_crops[r]) for r in (1e5, 1e-6))
     for ex in (bright, dark):
-        for k in ("g", "r", "target", "scale"):
+        for k in ("g", "r", "target", "scale", "coverage"):
             assert np.all(np.isfinite(getattr(ex, k))), k
         assert ex.mask.any() and (ex.scale[ex.mask] > 0).all()
+
     # The same room 1e11 times brighter: the same normalized inputs and targets.
     assert np.allclose(bright.r, dark.r, atol=1e-3)
     m = bright.mask[:, None, None]
     assert np.allclose(bright.target * m, dark.target * m, rtol=1e-2, atol=1e-3)
+
+
+@pytest.mark.slow
+def test_children_below_the_pixels_surface_have_coverage_0_and_a_zero_target(mi, tmp_path):
+    """A floor meeting a wall inside the tiles: pixels tilted 45 degrees from their tile's
+    frame. Where the coverage calls a child fully below a pixel's surface its GT holds
+    (almost) nothing; where it calls it fully above, the GT is the sky's."""
+    scenes = {"corner": corner(tmp_path / "scene")}
+    assert _run(ScenegenStage(), _manifest(scenes), tmp_path / "run").failed == {}
+    _groundtruth(_manifest(scenes), tmp_path / "run")
+    (folder,) = StageOutputs.load(tmp_path / "run", "groundtruth").tasks.values()
+    ex = crop_examples(folder)
+    m = np.broadcast_to(ex.mask[:, None], ex.coverage.shape)
+    c, t = ex.coverage[m], ex.target.max(2)[m]
+    assert 0 <= c.min() and c.max() <= 1
+    assert (c == 0).mean() > 0.001 and ((c > 0) & (c < 1)).mean() > 0.001
+    assert t[c == 0].mean() < 1e-2 * t[c == 1].mean()
 
 
 @pytest.mark.slow
