@@ -25,7 +25,7 @@ scenegen:
   preview_spp: 8
   max_tries: 6
   black_threshold: 1.0e-6
-  scenes:                   # 10 procedural base scenes x 8 variants x 3 crops = 240 crops
+  scenes:                   # 12 procedural base scenes x 8 variants x 3 crops = 288 crops
     - {base: half-open-door, variants: 8}
     - {base: sunlit-opening, variants: 8}
     - {base: shaded-lamp, variants: 8}
@@ -36,6 +36,8 @@ scenegen:
     - {base: textured-room, variants: 8}
     - {base: box-room, variants: 8}
     - {base: slit-room, variants: 8}
+    - {base: table-chairs, variants: 8}   # thin legs and slats: dark gaps inside lit tiles
+    - {base: shelves, variants: 8}        # crevices that see the light through narrow gaps
 
 groundtruth:
   crop_size: 25             # one 25 x 25 tile per crop
