@@ -44,7 +44,7 @@ def test_exact_cases():
     half = covered_fraction(np.array([1.0, 0.0, 0.0]), d, iu, iv, azimuths=256)
     assert abs(float(half.mean()) - 0.5) < 1e-3
     # Broadcasting: (P, 3) normals against (P, K, 16) blocks.
-    n = np.tile([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]], (1, 1)).reshape(2, 1, 3)
+    n = np.array([[[0.0, 0.0, 1.0]], [[0.0, 0.0, -1.0]]])  # (2, 1, 3)
     out = covered_fraction(n, np.broadcast_to(d, (2, 3, 16)), np.broadcast_to(iu, (2, 3, 16)),
                            np.broadcast_to(iv, (2, 3, 16)))
     assert out.shape == (2, 3, 16) and out[0].min() == 1 and out[1].max() == 0

@@ -47,7 +47,6 @@ def test_examples_are_finite_and_scale_free(hdr_crops):
         for k in ("g", "r", "target", "scale", "coverage"):
             assert np.all(np.isfinite(getattr(ex, k))), k
         assert ex.mask.any() and (ex.scale[ex.mask] > 0).all()
-
     # The same room 1e11 times brighter: the same normalized inputs and targets.
     assert np.allclose(bright.r, dark.r, atol=1e-3)
     m = bright.mask[:, None, None]
