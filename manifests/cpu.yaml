@@ -68,6 +68,8 @@ train_r:
   inputs: [paper, extended]  # one task each, trained side by side on one core each
   steps: 14000
   batch_size: 8
+  loss: level-l2            # an overestimate of a dark pixel costs in proportion (loss.py)
+  dark_stripes: 1.0         # a dark stripe in every example (augment.py; 0.5 was worse)
   cached_crops: 256         # every train crop stays in memory (half precision, about 3 GB)
   threads: 1
   checkpoint_every: 500

@@ -61,6 +61,8 @@ train_r:                    # every network of Fig. 7 on both input sets, tiny, 
   inputs: [paper, extended]
   steps: 400
   batch_size: 4
+  loss: level-l2            # as the cpu run trains
+  dark_stripes: 1.0
   checkpoint_every: 100
   log_every: 20
 

@@ -51,7 +51,7 @@ def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path
     from pipeline.scenegen.stage import ScenegenStage
     from pipeline.train_r import WEIGHTS
     from pipeline.train_r.evaluate import evaluate
-    from pipeline.train_r.train import prepare
+    from pipeline.train_r.prepare import prepare
 
     checkpoint, scene, out = Path(checkpoint), Path(scene), Path(out)
     if not (checkpoint / WEIGHTS).is_file():

@@ -33,6 +33,7 @@ def bench_train_r(manifest: Manifest, *, steps: int = 10, repeats: int = 5,
     r = torch.rand(batch, 16, R_CHANNELS, side, side, generator=gen).to(device)
     y = torch.rand(batch, 16, 3, side, side, generator=gen).to(device)
     mask = torch.ones(batch, side, side, dtype=torch.bool, device=device)
+    level = y.mean((1, 2))  # the pixels' levels, for the losses that read them
     wrap = torch.zeros(batch, dtype=torch.bool, device=device)
     out: dict[str, Any] = {"manifest": manifest.name, "device": device, "batch": batch,
                            "crop": side, "threads": torch.get_num_threads(), "kinds": {}}
@@ -50,7 +51,7 @@ def bench_train_r(manifest: Manifest, *, steps: int = 10, repeats: int = 5,
         for rep in range(repeats + 1):  # the first group warms up
             t0 = time.perf_counter()
             for _ in range(steps):
-                loss = LOSSES[manifest.train_r.loss](net(g, r, wrap), y, mask)
+                loss = LOSSES[manifest.train_r.loss](net(g, r, wrap), y, mask, level)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()

@@ -468,9 +468,11 @@ class TrainRConfig(Section):
         "(section 4.1's 26 G channels and 4 per child) and/or extended (adds the tile-frame "
         "normal and position per pixel and the sample count per child). One task per network "
         "and input set.")
-    loss: Literal["rel-l2", "l2", "log-l2"] = Field(
+    loss: Literal["rel-l2", "level-l2", "l2", "log-l2"] = Field(
         "rel-l2", description="rel-l2: squared error over the detached prediction squared "
-        "(relative, as the evaluation weighs it; unbiased under zero-mean GT noise); l2: on "
+        "(relative, as the evaluation weighs it; unbiased under zero-mean GT noise); "
+        "level-l2: over the detached prediction times the pixel's GT level (an overestimate "
+        "of a dark pixel costs in proportion, not at most 1); l2: on "
         "radiance over the tile's scale (unbiased, dominated by bright children); log-l2 "
         "(biased; kept as the counter-example).")
     clip_grad_norm: float | None = Field(10.0, gt=0, description="Clip the gradient's norm "
@@ -478,6 +480,10 @@ class TrainRConfig(Section):
                                          "rare huge relative errors stay bounded.")
     augment: bool = Field(True, description="Random image flips (gradient signs follow) and "
                           "RGB permutations: radiance stays physically valid.")
+    dark_stripes: float = Field(0.0, ge=0.0, le=1.0, description="With augment, the "
+                                "probability that an example gets a dark stripe: a line of "
+                                "pixels whose field (inputs and target) is scaled by one factor "
+                                "in [10^-2.5, 10^-0.5], like a gap or crevice in a lit tile.")
     checkpoint_every: int = Field(200, ge=1, description="Steps between checkpoints in the "
                                   "task's work folder (a kill resumes from the last).")
     log_every: int = Field(20, ge=1, description="Steps between TensorBoard scalars.")

@@ -46,7 +46,8 @@ def task_name(kind: str, inputs: str) -> str:
 class TrainRStage(Stage):
     name = "train_r"
     depends_on = ("groundtruth",)
-    code_modules = ("pipeline.train_r.examples", "pipeline.train_r.loss",
+    code_modules = ("pipeline.train_r.examples", "pipeline.train_r.prepare",
+                    "pipeline.train_r.augment", "pipeline.train_r.loss",
                     "pipeline.train_r.train", "pipeline.train_r.evaluate",
                     "pipeline.train_r.stage")
     code_packages = ("pipeline.networks", "pipeline.runner")
@@ -77,7 +78,8 @@ class TrainRStage(Stage):
 
         from pipeline.networks.io import save_weights
         from pipeline.train_r.evaluate import evaluate
-        from pipeline.train_r.train import prepare, train_network
+        from pipeline.train_r.prepare import prepare
+        from pipeline.train_r.train import train_network
 
         cfg, rcfg = ctx.manifest.train_r, ctx.manifest.networks.r
         # One torch thread per core this worker owns: more threads than cores stalls torch's
@@ -86,7 +88,8 @@ class TrainRStage(Stage):
         if threads:
             torch.set_num_threads(threads)
         from pipeline.runner.task import source_hash
-        from pipeline.train_r import examples, train
+        from pipeline.train_r import examples
+        from pipeline.train_r import prepare as preparation
 
         kind = ctx.task.inputs["kind"]
         inputs = ctx.task.inputs.get("inputs", "paper")
@@ -94,7 +97,7 @@ class TrainRStage(Stage):
         folders = {k: Path(v) for k, v in ctx.task.upstream.items()}
         # One preparation for every network of the stage, named by the code that makes it.
         cache = ctx.out_dir.parent / PREPARED / source_hash(
-            [Path(examples.__file__), Path(train.__file__)])
+            [Path(examples.__file__), Path(preparation.__file__)])
         train_files = prepare([folders[f"train/{t}"] for t in ctx.task.inputs["train"]], cache)
         test_files = prepare([folders[f"test/{t}"] for t in ctx.task.inputs["test"]], cache)
         val_files = prepare([folders[f"validation/{t}"]

@@ -1,6 +1,6 @@
 """Training one R-network on the train split, resumably (paper section 6.1, DESIGN.md section 5).
 
-Each crop of the split is prepared once into ``work/prepared/<crop>.npz`` (``examples``); a step
+Each crop of the split is prepared once into a ``<crop>.npz`` (``prepare``); a step
 draws its batch of examples from a generator seeded by (manifest seed, network, step), so the
 batches are a function of the step alone and a run resumed from any checkpoint sees the same
 batches as one that never stopped. Prepared crops are read as batches need them and kept in a
@@ -29,50 +29,12 @@ from pipeline.manifest.schema import RNetworkConfig, TrainRConfig
 from pipeline.networks import make_r_network
 from pipeline.networks.inputs import Normalization
 from pipeline.runner.checkpoint import load_checkpoint, save_checkpoint
-from pipeline.storage import atomic_write_bytes
-from pipeline.train_r.examples import INPUTS, CropExamples, crop_examples, select_inputs
+from pipeline.train_r.augment import augment
+from pipeline.train_r.examples import INPUTS, CropExamples, select_inputs
 from pipeline.train_r.loss import LOSSES
+from pipeline.train_r.prepare import HALF
 
-# Channels of G whose sign an image flip reverses: x- and y-gradients (examples.geometry order:
-# normal, normal_var, normal_dx, normal_dy, position, position_var, position_dx, position_dy,
-# depth, depth_var, depth_grad (x, y), then the radiance gradients (x, y)).
-FLIP_X = [4, 5, 6, 14, 15, 16, 22, 24]
-FLIP_Y = [7, 8, 9, 17, 18, 19, 23, 25]
 NORM_CROPS = 16
-HALF = ("g", "r", "target", "coverage")
-
-
-def storable(name: str, a: np.ndarray) -> np.ndarray:
-    """``a`` as stored in a prepared file: half precision for the inputs (log-encoded) and
-    the targets (half the disk and the cache), unless a value would overflow it (a GT block
-    above 65504 times its tile's scale: a light the samples missed), then float32."""
-    if name not in HALF:
-        return a
-    with np.errstate(over="ignore"):
-        half = a.astype(np.float16)
-    return half if np.isfinite(half).all() or not np.isfinite(a).all() else a
-
-
-def prepare(crops: list[Path], folder: Path) -> list[Path]:
-    """Prepared example files of ``crops`` in ``folder`` (made where missing; atomic). A crop
-    with no example (no valid pixel: sky, or an emitter seen directly) is left out, and a marker
-    file remembers that so a rerun does not prepare it again."""
-    folder.mkdir(parents=True, exist_ok=True)
-    out = []
-    for c in crops:
-        path = folder / f"{Path(c).name}.npz"
-        empty = folder / f"{Path(c).name}.empty"
-        if not path.is_file() and not empty.is_file():
-            ex = crop_examples(c)
-            if ex is None:
-                atomic_write_bytes(empty, b"")
-                continue
-            buf = io.BytesIO()
-            np.savez(buf, **{k: storable(k, getattr(ex, k)) for k in ex.__dataclass_fields__})
-            atomic_write_bytes(path, buf.getvalue())
-        if path.is_file():
-            out.append(path)
-    return out
 
 
 class ExampleStore:
@@ -103,8 +65,8 @@ class ExampleStore:
         input set ``inputs``."""
         parts = [(self.crop(int(i)), int(j)) for i, j in self.index[picks]]
         out = {k: np.stack([getattr(c, k)[j] for c, j in parts])
-               for k in ("g", "r", "target", "coverage", "mask", "wrap")}
-        for k in HALF:
+               for k in ("g", "r", "target", "coverage", "mask", "wrap", "reference")}
+        for k in (*HALF, "reference"):
             out[k] = out[k].astype(np.float32)
         out["g"], out["r"] = select_inputs(out["g"], out["r"], inputs)
         return out
@@ -126,22 +88,6 @@ def measure_normalization(store: ExampleStore, inputs: str = "extended") -> Norm
     std = np.sqrt(np.maximum(sq / max(n, 1.0) - mean ** 2, 0.0))
     return Normalization(mean.astype(np.float32), np.where(std > 1e-6, std, 1.0)
                          .astype(np.float32))
-
-
-def augment(b: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """Image flips (gradient channels change sign) and an RGB permutation per example."""
-    g, r, t, c, m = (b[k].copy() for k in ("g", "r", "target", "coverage", "mask"))
-    for e in range(len(g)):
-        if rng.random() < 0.5:
-            g[e], r[e], t[e], c[e], m[e] = (a[e][..., ::-1] for a in (g, r, t, c, m))
-            g[e][FLIP_X] *= -1
-        if rng.random() < 0.5:
-            g[e], r[e], t[e], c[e], m[e] = (a[e][..., ::-1, :] for a in (g, r, t, c, m))
-            g[e][FLIP_Y] *= -1
-        perm = rng.permutation(3)
-        r[e][:, :3] = r[e][:, perm]
-        t[e] = t[e][:, perm]
-    return {**b, "g": g, "r": r, "target": t, "coverage": c, "mask": m}
 
 
 def to_tensors(b: dict[str, np.ndarray], device: str) -> dict[str, torch.Tensor]:
@@ -187,7 +133,8 @@ def validation_loss(net: torch.nn.Module, norm: Normalization, batch: dict[str, 
     total, n = 0.0, len(batch["wrap"])
     for i in range(0, n, 8):
         x = to_tensors({k: v[i:i + 8] for k, v in batch.items()}, device)
-        total += float(loss_fn(covered(net, norm, x), x["target"], x["mask"])) * len(x["wrap"])
+        total += float(loss_fn(covered(net, norm, x), x["target"], x["mask"],
+                               x["reference"])) * len(x["wrap"])
     net.train()
     return total / max(n, 1)
 
@@ -228,10 +175,10 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
         picks = rng.integers(0, len(store.index), cfg.batch_size)
         b = store.batch(picks, inputs)
         if cfg.augment:
-            b = augment(b, rng)
+            b = augment(b, rng, cfg.dark_stripes)
         x = to_tensors(b, device)
         net.train()
-        loss = loss_fn(covered(net, norm, x), x["target"], x["mask"])
+        loss = loss_fn(covered(net, norm, x), x["target"], x["mask"], x["reference"])
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.clip_grad_norm:

@@ -42,8 +42,11 @@ def _fit(loss_name: str) -> float:
     for _ in range(600):
         clean = _clean(16, rng)
         target = clean * rng.exponential(1.0, clean.shape)  # noisier than the inputs
+        # The pixels' levels from the noisy targets themselves, as the GT's level is the mean
+        # of the same noisy field.
+        level = torch.as_tensor(target.mean((1, 2)), dtype=torch.float32)
         loss = loss_fn(net(g, inputs(clean), wrap), torch.as_tensor(target, dtype=torch.float32),
-                       mask)
+                       mask, level)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -54,7 +57,7 @@ def _fit(loss_name: str) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("loss", ["rel-l2", "l2"])
+@pytest.mark.parametrize("loss", ["rel-l2", "level-l2", "l2"])
 def test_unbiased_losses_recover_the_clean_field_from_noisy_targets(loss):
     assert _fit(loss) == pytest.approx(1.0, abs=0.06)
 
@@ -70,6 +73,29 @@ def test_the_losses_ignore_masked_pixels():
     target = torch.ones(1, 16, 3, 2, 2)
     mask = torch.tensor([[[True, False], [False, False]]])
     target[..., 0, 1] = 1e6  # an unmasked-away outlier changes nothing
+    level = torch.ones(1, 2, 2)
     for fn in LOSSES.values():
-        assert float(fn(pred, target, mask)) == pytest.approx(
-            float(fn(pred[..., :1, :1], target[..., :1, :1], mask[..., :1, :1])))
+        assert float(fn(pred, target, mask, level)) == pytest.approx(
+            float(fn(pred[..., :1, :1], target[..., :1, :1], mask[..., :1, :1],
+                     level[..., :1, :1])))
+
+
+def test_the_level_term_charges_an_overestimate_of_a_dark_pixel_in_proportion():
+    # A pixel at 3 % of its tile's scale (a gap in a lit tile), predicted at 30x and 300x its
+    # level: rel-l2 charges both about the same (its weight is the prediction itself),
+    # level-l2 about 10x more for the larger error.
+    target = torch.full((1, 16, 3, 1, 1), 0.03)
+    mask = torch.ones(1, 1, 1, dtype=torch.bool)
+    level = torch.full((1, 1, 1), 0.03)
+    cost = {c: (float(LOSSES["rel-l2"](target * c, target, mask, level)),
+                float(LOSSES["level-l2"](target * c, target, mask, level)))
+            for c in (30.0, 300.0)}
+    assert cost[300.0][0] < 1.2 * cost[30.0][0]
+    assert cost[300.0][1] > 5.0 * cost[30.0][1]
+    assert float(LOSSES["level-l2"](target, target, mask, level)) == 0.0
+
+
+def test_the_level_loss_needs_the_levels():
+    t = torch.ones(1, 16, 3, 1, 1)
+    with pytest.raises(ValueError, match="reference"):
+        LOSSES["level-l2"](t, t, torch.ones(1, 1, 1, dtype=torch.bool))

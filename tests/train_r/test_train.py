@@ -12,7 +12,8 @@ from pipeline.manifest.schema import RNetworkConfig, TrainRConfig
 from pipeline.runner.stage import StageOutputs
 from pipeline.scenegen.stage import ScenegenStage
 from pipeline.train_r.examples import crop_examples
-from pipeline.train_r.train import prepare, train_network
+from pipeline.train_r.prepare import prepare
+from pipeline.train_r.train import train_network
 from tests.groundtruth.test_stability import (
     _groundtruth,
     _manifest,
@@ -71,9 +72,11 @@ def test_children_below_the_pixels_surface_have_coverage_0_and_a_zero_target(mi,
 
 
 @pytest.mark.slow
-def test_training_on_a_1e5_light_and_a_near_black_room_stays_finite(hdr_crops, tmp_path):
+@pytest.mark.parametrize("loss", ["rel-l2", "level-l2"])
+def test_training_on_a_1e5_light_and_a_near_black_room_stays_finite(hdr_crops, tmp_path, loss):
     files = prepare(list(hdr_crops.values()), tmp_path / "prepared")
-    cfg = TrainRConfig(steps=60, batch_size=4, checkpoint_every=30, log_every=10)
+    cfg = TrainRConfig(steps=60, batch_size=4, checkpoint_every=30, log_every=10, loss=loss,
+                       dark_stripes=0.5)
     losses = []
 
     class Writer:
@@ -95,7 +98,8 @@ def test_training_on_a_1e5_light_and_a_near_black_room_stays_finite(hdr_crops, t
 @pytest.mark.slow
 def test_a_killed_training_resumes_to_the_same_weights(hdr_crops, tmp_path, monkeypatch):
     files = prepare([hdr_crops[1e5]], tmp_path / "prepared")
-    cfg = TrainRConfig(steps=40, batch_size=2, checkpoint_every=10, augment=True)
+    cfg = TrainRConfig(steps=40, batch_size=2, checkpoint_every=10, augment=True,
+                       dark_stripes=0.5, loss="level-l2")
     whole = train_network("image-direction", files, RCFG, cfg, seed=9, work=tmp_path / "a")
 
     saves = []
@@ -195,7 +199,7 @@ def test_the_reconstructor_on_linear_statistics_matches_the_training_examples(hd
 
 
 def test_prepared_targets_beyond_half_precision_are_kept_in_float32():
-    from pipeline.train_r.train import storable
+    from pipeline.train_r.prepare import storable
 
     small = np.array([1.0, 3e4], np.float32)
     big = np.array([1.0, 1e6], np.float32)  # a block 1e6 times its tile's scale
