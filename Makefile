@@ -68,7 +68,7 @@ validate: setup
 	$(PY) -m pipeline validate --manifest $(MANIFEST)
 
 test: setup
-	$(PY) -m ruff check pipeline tests
+	$(PY) -m ruff check pipeline tests tools
 	$(PY) -m pytest -q tests
 
 # Unit tests only: skips the statistical and end-to-end tests marked slow.
@@ -76,7 +76,7 @@ test-fast: setup
 	$(PY) -m pytest -q -m "not slow" tests
 
 lint: setup
-	$(PY) -m ruff check pipeline tests
+	$(PY) -m ruff check pipeline tests tools
 
 bench-tracer: setup
 	$(PY) -m pipeline bench tracer --scene cornell-box --json

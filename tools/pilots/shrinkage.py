@@ -1,0 +1,52 @@
+"""Pilot (not a stage): shrink a trained network's values toward the pixels' own sample means.
+
+``(n0 x + n m) / (n0 + n)`` per child, with ``x`` the network's value, ``m`` the sample mean and
+``n`` its count: the network as a prior worth ``n0`` samples. Prints the worst network/raw
+ratio over spb (``bench reconstruct``'s) for each ``n0`` on the validation and test splits of
+the cpu run and on the living-room crops that ``bench reconstruct`` made.
+
+    PYTHONPATH=. python tools/pilots/shrinkage.py --runs runs \\
+        --checkpoint runs/cpu/train_r/image-direction.<hash>
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pipeline.networks import load_weights
+from pipeline.networks.inputs import Normalization
+from pipeline.train_r.evaluate import predict, raw_means
+from tools.pilots._common import bench_ratios, living_room_sets, split_files
+
+PRIORS = (None, 1, 2, 4, 8, 16, 32)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=Path, default=Path("runs"))
+    p.add_argument("--checkpoint", type=Path, required=True)
+    a = p.parse_args()
+    torch.set_num_threads(1)
+    net, meta = load_weights(a.checkpoint / "weights.safetensors")
+    norm = Normalization.from_json(meta["normalization"])
+    sets = {"validation": split_files(a.runs, a.checkpoint, "validation"),
+            "test": split_files(a.runs, a.checkpoint, "test"), **living_room_sets(a.runs)}
+
+    def shrunk(ex):
+        x = predict(net, norm, ex, "cpu", meta["inputs"])[0]
+        n = np.expm1(ex.r[:, :, 4:5].astype(np.float64))  # the extended set's counts
+        raw = raw_means(ex)
+        return {n0: x if n0 is None else (n0 * x + n * raw) / (n0 + n) for n0 in PRIORS}
+
+    for name, files in sets.items():
+        for n0, (ratio, rows) in bench_ratios(shrunk, files).items():
+            print(f"{name} n0 {n0}: worst {ratio:.3g}",
+                  {s: round(float(v), 3) for s, v in rows.items()}, flush=True)
+
+
+if __name__ == "__main__":
+    main()
