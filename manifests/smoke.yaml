@@ -63,6 +63,7 @@ train_r:                    # every network of Fig. 7 on both input sets, tiny, 
   batch_size: 4
   loss: level-l2            # as the cpu run trains
   dark_stripes: 1.0
+  spb_weight_exponent: 1.0  # as the cpu run (no validation split here: no prior)
   checkpoint_every: 100
   log_every: 20
 

@@ -59,15 +59,24 @@ def test_run_smoke_says_which_stages_ran(repo_root, tmp_path):
     # bench reconstruct: the checkpoint on a scene file, through scenegen and groundtruth again.
     train_r = json.loads((root / "train_r" / "index.json").read_text())["tasks"]
     scenes = json.loads((root / "scenegen" / "index.json").read_text())["tasks"]
-    b = _cli(repo_root, "bench", "reconstruct", "--checkpoint",
-             str(root / "train_r" / train_r["image-direction+extended"]), "--scene",
-             str(root / "scenegen" / scenes["slit-room.base"] / "scene.xml"), "--width", "32",
-             "--crops", "1", "--out", str(tmp_path / "rec"), "--json")
+    args = ["bench", "reconstruct", "--checkpoint",
+            str(root / "train_r" / train_r["image-direction+extended"]), "--scene",
+            str(root / "scenegen" / scenes["slit-room.base"] / "scene.xml"), "--width", "32",
+            "--crops", "1", "--out", str(tmp_path / "rec"), "--json"]
+    b = _cli(repo_root, *args)
     assert b.returncode == 0, b.stderr
     rec = json.loads(b.stdout)
     assert rec["kind"] == "image-direction" and rec["inputs"] == "extended"
     assert sorted(rec["spb"]) == ["1", "4"]
     assert rec["ratio"] == max(c["ratio"] for c in rec["spb"].values()) and rec["ratio"] > 0
+    assert rec["prior_samples"] is None  # smoke has no validation split to choose one on
+    # A prior worth a billion samples is the network alone: the stored (no) prior's scores.
+    b = _cli(repo_root, *args, "--prior-samples", "1e9")
+    assert b.returncode == 0, b.stderr
+    strong = json.loads(b.stdout)
+    assert strong["prior_samples"] == 1e9 and abs(strong["ratio"] / rec["ratio"] - 1) < 1e-4
+    b = _cli(repo_root, *args, "--prior-samples", "-1")
+    assert b.returncode == 2 and "--prior-samples" in b.stderr
     for stage in ("scenegen", "groundtruth", "train_r", "eval"):
         index = json.loads((root / stage / "index.json").read_text())
         assert index["tasks"]

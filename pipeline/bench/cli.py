@@ -119,11 +119,26 @@ def _bench_train_r(args: argparse.Namespace) -> int:
     return _report(args, r, f"{r['manifest']}: {line}")
 
 
+def _prior(text: str) -> float | str | None:
+    """``--prior-samples``: a positive number, ``none`` or ``stored``."""
+    if text in ("none", "stored"):
+        return None if text == "none" else text
+    try:
+        v = float(text)
+    except ValueError:
+        v = -1.0
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, 'none' or 'stored', got {text!r}")
+    return v
+
+
 def _bench_reconstruct(args: argparse.Namespace) -> int:
     from pipeline.bench.reconstruct import bench_reconstruct
 
     r = bench_reconstruct(args.checkpoint, args.scene, args.out, width=args.width,
-                          crops=args.crops, device=args.device)
+                          crops=args.crops, device=args.device,
+                          prior_samples=args.prior_samples,
+                          gt_samples_per_cell=args.gt_samples_per_cell)
     line = "; ".join(f"spb {s}: {c['network_block_rmse']:.3g} vs raw {c['raw_block_rmse']:.3g}"
                      for s, c in r["spb"].items())
     return _report(args, r, f"{r['scene']}: {line}; worst ratio {r['ratio']:.3f}")
@@ -255,5 +270,11 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     rc.add_argument("--out", default="runs/bench-reconstruct", help="work folder (default "
                     "%(default)s)")
     rc.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    rc.add_argument("--prior-samples", type=_prior, default="stored", metavar="N|none|stored",
+                    help="shrink toward the samples with a prior worth N samples, none, or the "
+                    "checkpoint's own (default)")
+    rc.add_argument("--gt-samples-per-cell", type=int, default=None, metavar="N",
+                    help="GT samples per 256^2 cell (default: the training run's); a denser GT "
+                    "puts less of its own noise into both scores")
     rc.add_argument("--json", action="store_true", help="print the result as JSON")
     rc.set_defaults(bench_func=_bench_reconstruct)

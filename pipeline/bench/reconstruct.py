@@ -4,9 +4,11 @@ The checkpoint is a train_r task folder; its run's ``manifest.resolved.yaml`` gi
 settings it was trained under. The user's scene (Mitsuba 3 XML, legacy 0.6 XML or USD) goes
 through the scenegen and groundtruth stages under those settings (no randomization, the film at
 ``--width``), into ``--out``; each crop's GT fields and sparse buffers are then reconstructed with
-the checkpoint and scored like the train_r test split (``train_r.evaluate``). Per samples per
-block: the network's and the raw means' block rMSE (over the depths) and their ratio;
-``ratio`` is the worst of those ratios (below 1: the network beats the raw means everywhere).
+the checkpoint, shrunk toward the samples with the prior the checkpoint stores (or
+``--prior-samples``; ``networks.shrink``), and scored like the train_r test split
+(``train_r.evaluate``). Per samples per block: the network's and the raw means' block rMSE
+(over the depths) and their ratio; ``ratio`` is the worst of those ratios (below 1: the
+network beats the raw means everywhere).
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ from pipeline.errors import InputError
 NO_RANDOMIZE = {"camera": None, "lights": None, "materials": None, "textures": None}
 
 
-def _manifest(checkpoint: Path, scene: Path, width: int, crops: int) -> Any:
+def _manifest(checkpoint: Path, scene: Path, width: int, crops: int,
+              gt_samples_per_cell: int | None = None) -> Any:
     import yaml
 
     from pipeline.manifest import parse_manifest
@@ -36,12 +39,19 @@ def _manifest(checkpoint: Path, scene: Path, width: int, crops: int) -> Any:
                            "randomize": NO_RANDOMIZE, "allow_missing_textures": True}]})
     doc["groundtruth"].update({"crops_per_variant": crops,
                                "splits": {"train": [], "validation": [], "test": []}})
+    if gt_samples_per_cell is not None:
+        doc["groundtruth"]["gt_samples_per_cell"] = gt_samples_per_cell
     doc["eval"] = {"scenes": []}
     return parse_manifest(doc, str(resolved))
 
 
 def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path, *,
-                      width: int = 128, crops: int = 3, device: str = "cpu") -> dict[str, Any]:
+                      width: int = 128, crops: int = 3, device: str = "cpu",
+                      prior_samples: float | str | None = "stored",
+                      gt_samples_per_cell: int | None = None) -> dict[str, Any]:
+    """The scores of module docstring; ``prior_samples``: ``"stored"`` (the checkpoint's), None
+    (no shrinking) or a prior worth; ``gt_samples_per_cell``: a denser GT than the training's
+    (None: the training's), so that the GT's own noise weighs less in both scores."""
     import numpy as np
 
     from pipeline.groundtruth.stage import GroundtruthStage
@@ -58,7 +68,7 @@ def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path
         raise InputError(f"{checkpoint}: no {WEIGHTS} (expected a train_r task folder)")
     if not scene.is_file():
         raise InputError(f"{scene}: no such scene file")
-    manifest = _manifest(checkpoint, scene, width, crops)
+    manifest = _manifest(checkpoint, scene, width, crops, gt_samples_per_cell)
     for stage in (ScenegenStage(), GroundtruthStage()):
         rep = run_stage(stage, manifest, out, SerialExecutor(), progress=False)
         if rep.failed:
@@ -68,7 +78,8 @@ def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path
     net, meta = load_weights(checkpoint / WEIGHTS, device=device)
     norm = Normalization.from_json(meta["normalization"])
     inputs = meta.get("inputs", "paper")
-    scores = {"network": evaluate(net, norm, files, device, inputs),
+    prior = meta.get("prior_samples") if prior_samples == "stored" else prior_samples
+    scores = {"network": evaluate(net, norm, files, device, inputs, prior),
               "raw": evaluate(None, None, files)}
     per_spb: dict[int, dict[str, float]] = {}
     for who, s in scores.items():
@@ -83,7 +94,8 @@ def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path
     for r in rows.values():
         r["ratio"] = r["network_block_rmse"] / max(r["raw_block_rmse"], 1e-300)
     return {"checkpoint": str(checkpoint), "scene": str(scene), "kind": meta["network"]["kind"],
-            "inputs": inputs,
+            "inputs": inputs, "prior_samples": prior,
+            "gt_samples_per_cell": manifest.groundtruth.gt_samples_per_cell,
             "crops": len(files), "width": width, "spb": rows,
             "ratio": float(np.max([r["ratio"] for r in rows.values()])),
             "inference_s_per_megapixel": scores["network"]["inference_s_per_megapixel"]}

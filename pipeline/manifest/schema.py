@@ -484,6 +484,18 @@ class TrainRConfig(Section):
                                 "probability that an example gets a dark stripe: a line of "
                                 "pixels whose field (inputs and target) is scaled by one factor "
                                 "in [10^-2.5, 10^-0.5], like a gap or crevice in a lit tile.")
+    spb_weight_exponent: float = Field(0.0, ge=0.0, le=2.0, description="Each example's "
+                                       "loss times its samples per block to this power, over "
+                                       "the batch's mean (0: unweighted). The raw means' error "
+                                       "falls as 1/spb, so high-spb examples need the network "
+                                       "to be more exact than an unweighted loss asks.")
+    prior_samples: list[float] = Field([], description="Candidate worths n0 of the network's "
+                                       "value as a prior against each child's own samples, "
+                                       "(n0 x + n m) / (n0 + n) (networks.shrink). After "
+                                       "training, the candidate (or none) with the lowest worst "
+                                       "network/raw ratio over spb on the validation split is "
+                                       "stored with the weights and used wherever they are. "
+                                       "Empty: no shrinking.")
     checkpoint_every: int = Field(200, ge=1, description="Steps between checkpoints in the "
                                   "task's work folder (a kill resumes from the last).")
     log_every: int = Field(20, ge=1, description="Steps between TensorBoard scalars.")
@@ -491,6 +503,14 @@ class TrainRConfig(Section):
                               "training (the rest are read from disk as batches need them).")
     threads: int | None = Field(None, ge=1, description="torch CPU threads per task (None: "
                                 "the cores of the task's worker, cores / workers).")
+
+    @field_validator("prior_samples")
+    @classmethod
+    def _positive_priors(cls, v: list[float]) -> list[float]:
+        bad = [x for x in v if not x > 0]
+        if bad:
+            raise ValueError(f"prior_samples must be > 0, got {bad}")
+        return v
 
 
 class Manifest(Section):

@@ -10,6 +10,8 @@ and ``pipeline.imaging``.
 - ``hierarchy``: ``reconstruct_hierarchy``, a whole hierarchy per tile, one network call a depth.
 - ``inputs``: the input encoding and output decoding shared by training and inference
   (``RadianceReconstructor``: linear sample statistics in, radiance out).
+- ``shrink``: the network's values combined with the children's sample means (a prior worth
+  ``n0`` samples).
 - ``io``: save/load of weights and metadata without pickled code (safetensors).
 """
 
@@ -19,9 +21,10 @@ from pipeline.networks.inputs import INPUTS, Normalization, RadianceReconstructo
 from pipeline.networks.io import load_weights, save_weights
 from pipeline.networks.layout import HierarchyLayout
 from pipeline.networks.rnet import R_KINDS, RNetwork, make_r_network
+from pipeline.networks.shrink import shrink
 
 __all__ = [
     "INPUTS", "R_KINDS", "ChildStats", "HierarchyLayout", "LeafSamples", "Normalization",
     "RNetwork", "RadianceReconstructor", "Reconstruction", "child_stats", "linear_encode",
-    "load_weights", "make_r_network", "reconstruct_hierarchy", "save_weights",
+    "load_weights", "make_r_network", "reconstruct_hierarchy", "save_weights", "shrink",
 ]

@@ -22,6 +22,9 @@ applying it to every internal node. ``reconstruct_hierarchy`` does that for a ba
 - **uncovered children** (``normals``): given each pixel's normal in its tile's frame, every
   decoded child value is multiplied by the child's fraction above the pixel's own surface
   (``networks.coverage``), as in training: the field is 0 below the surface.
+- **shrinking** (``prior_samples``): then each child's value is combined with its own samples'
+  mean as a prior worth that many samples (``networks.shrink``), as the checkpoint's metadata
+  says (``prior_samples``, chosen on the validation split); None leaves the values as they are.
 - **output**: a ``Reconstruction``: the decoded value of every block of every tile (every child
   entry of ``HierarchyLayout``), per pixel, with the leaves' values in canonical leaf order - what
   ``pipeline.directions.guiding`` takes - and the internal nodes' values.
@@ -45,6 +48,7 @@ from pipeline.directions.hierarchy import Hierarchy
 from pipeline.networks.blockstats import ChildStats, LeafSamples, child_stats
 from pipeline.networks.coverage import covered_fraction
 from pipeline.networks.layout import HierarchyLayout
+from pipeline.networks.shrink import shrink
 
 Network = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 """(g (B, G, H, W), r (B, 16, C, H, W), wrap (B,)) -> (B, 16, 3, H, W), as ``RNetwork``."""
@@ -126,6 +130,7 @@ def reconstruct_hierarchy(net: Network, g: torch.Tensor, hierarchies: Sequence[H
                           samples: Sequence[LeafSamples], *, encode: Encode | None = None,
                           decode: Decode | None = None, fill_empty: bool = True,
                           normals: torch.Tensor | None = None,
+                          prior_samples: float | None = None,
                           max_nodes_per_call: int | None = None) -> Reconstruction:
     """Reconstruct every block of every tile's hierarchy, top-down (module docstring).
     ``normals`` (T, 3, H, W): each pixel's unit normal in its tile's frame (zero: padding)."""
@@ -171,6 +176,9 @@ def reconstruct_hierarchy(net: Network, g: torch.Tensor, hierarchies: Sequence[H
             out = decode(net(g[tile], r, wrap), tile)
             if pixel_normals is not None:
                 out = out * _coverage(layout, pixel_normals, lo, hi).to(out)[:, :, None]
+            if prior_samples is not None:
+                out = shrink(out, _to_maps(mean[:, sl], h, w),
+                             _to_maps(count[:, sl, None], h, w).to(out), prior_samples)
             parts.append(_from_maps(out))
         outs.append(torch.cat(parts, 1) if len(parts) > 1 else parts[0])
     return Reconstruction(layout=layout, values=torch.cat(outs, 1), stats=stats)

@@ -10,6 +10,13 @@ radiance over the whole square, i.e. irradiance over pi; ``CropExamples.referenc
 - **irradiance rMSE**: the same for the parent's integral (the mean of its children: at depth 1
   the pixel's irradiance over pi), ``(mean_j x - mean_j y)^2 / ((mean_j y)^2 + EPS E^2)``.
 
+A pixel darker than ``LEVEL_FRACTION`` of its tile's mean GT level (the mean of ``E`` over the
+example's pixels: a crop is one tile) is scored as if it were that bright. A pixel whose whole
+field is black (``E = 0``: it sees no light at all, as rows of veach-lamp's pixels do) would
+otherwise be charged ``x^2 / (EPS E_MIN^2)``, 1e14 times the squared error, so one such row of
+pixels decided a scene's score; an estimate at 1e-4 of its tile's level there is invisible in any
+image. Eval's image metric floors black pixels the same way (``ref^2 + 0.01``).
+
 ``E`` comes from the GT, not from the inputs' scale ``s``: ``s`` is made from the samples and
 changes with spb (one sample that finds a light makes a tile's ``s`` huge and every child
 "dark"), which would score each spb in its own units; and a parent's own GT value can be 0. The
@@ -29,12 +36,15 @@ import numpy as np
 import torch
 
 from pipeline.networks.inputs import Normalization
+from pipeline.networks.shrink import shrink
 from pipeline.train_r.examples import CropExamples, select_inputs
 
 EPS = 0.01
 """Times the pixel's GT level squared."""
 E_MIN = 1e-6
-"""The floor of the level, in the tile's normalized units (a pixel black in the GT)."""
+"""The floor of the level, in the tile's normalized units (a tile black in the GT)."""
+LEVEL_FRACTION = 0.01
+"""A pixel's level is floored at this fraction of its tile's mean level (module docstring)."""
 
 
 def raw_means(ex: CropExamples) -> np.ndarray:
@@ -42,12 +52,20 @@ def raw_means(ex: CropExamples) -> np.ndarray:
     return np.expm1(ex.r[:, :, :3])
 
 
+def counts(ex: CropExamples) -> np.ndarray:
+    """The children's sample counts (N, 16, 1, H, W) (the extended inputs' channel, which every
+    prepared file holds)."""
+    return np.expm1(ex.r[:, :, 4:5].astype(np.float64))
+
+
 @torch.no_grad()
 def predict(net: torch.nn.Module, norm: Normalization, ex: CropExamples, device: str = "cpu",
-            inputs: str = "paper", batch: int = 16) -> tuple[np.ndarray, float]:
+            inputs: str = "paper", batch: int = 16, prior_samples: float | None = None
+            ) -> tuple[np.ndarray, float]:
     """The network's child values for every example of a crop (clamped at 0: radiance is not
     negative, and the clamp can only bring a value nearer its target; times the children's
-    covered fractions, as in training), and the seconds it took."""
+    covered fractions, as in training), with ``prior_samples`` shrunk toward the children's own
+    sample means (``networks.shrink``), and the seconds it took."""
     net.eval()
     out, t = [], 0.0
     for i in range(0, len(ex.wrap), batch):
@@ -63,14 +81,26 @@ def predict(net: torch.nn.Module, norm: Normalization, ex: CropExamples, device:
             torch.cuda.synchronize()
         t += time.perf_counter() - t0
         out.append(y.cpu().numpy())
-    return np.concatenate(out), t
+    x = np.concatenate(out)
+    if prior_samples is not None:
+        x = shrink(x, raw_means(ex), counts(ex), prior_samples).astype(np.float32)
+    return x, t
+
+
+def levels(ex: CropExamples) -> np.ndarray:
+    """(N, H, W) each pixel's GT level ``E``, floored at ``LEVEL_FRACTION`` of its example's
+    mean over the valid pixels and at ``E_MIN``."""
+    e = ex.reference.astype(np.float64)
+    m = ex.mask
+    tile = (e * m).sum((1, 2)) / np.maximum(m.sum((1, 2)), 1)
+    return np.maximum(np.maximum(e, LEVEL_FRACTION * tile[:, None, None]), E_MIN)
 
 
 def errors(pred: np.ndarray, ex: CropExamples) -> tuple[np.ndarray, np.ndarray]:
     """Per example and pixel: (block rMSE, irradiance rMSE), each (N, H, W)."""
     y = ex.target.astype(np.float64)
     x = pred.astype(np.float64)
-    floor = EPS * np.maximum(ex.reference.astype(np.float64), E_MIN)[:, None] ** 2
+    floor = EPS * levels(ex)[:, None] ** 2
     block = ((x - y) ** 2 / (y ** 2 + floor[:, None])).mean((1, 2))
     xi, yi = x.mean(1), y.mean(1)  # (N, 3, H, W)
     irr = ((xi - yi) ** 2 / (yi ** 2 + floor)).mean(1)
@@ -97,7 +127,8 @@ class Scores:
 
 
 def evaluate(net: torch.nn.Module | None, norm: Normalization | None, files: list[Path],
-             device: str = "cpu", inputs: str = "paper") -> dict[str, Any]:
+             device: str = "cpu", inputs: str = "paper", prior_samples: float | None = None
+             ) -> dict[str, Any]:
     """Scores of ``net`` (None: the raw means) over the prepared test ``files``, with the
     network's inference time per megapixel (one parent's 16 children per pixel)."""
     scores, seconds, pixels = Scores(), 0.0, 0
@@ -106,7 +137,7 @@ def evaluate(net: torch.nn.Module | None, norm: Normalization | None, files: lis
         if net is None:
             pred = raw_means(ex)
         else:
-            pred, t = predict(net, norm, ex, device, inputs)
+            pred, t = predict(net, norm, ex, device, inputs, prior_samples=prior_samples)
             seconds += t
             pixels += int(np.prod(ex.mask.shape))
         scores.add(pred, ex)
@@ -114,3 +145,33 @@ def evaluate(net: torch.nn.Module | None, norm: Normalization | None, files: lis
     if net is not None:
         out["inference_s_per_megapixel"] = seconds / max(pixels, 1) * 1e6
     return out
+
+
+def worst_ratio(net: Scores, raw: Scores) -> float:
+    """``bench reconstruct``'s criterion: per spb the block rMSE summed over depths (pixel
+    weighted) against the raw means', the worst over spb."""
+    per: dict[int, np.ndarray] = defaultdict(lambda: np.zeros(2))
+    for (spb, depth), v in net.sums.items():
+        per[spb] += [v[0], raw.sums[(spb, depth)][0]]
+    return max(float(a / max(b, 1e-300)) for a, b in per.values())
+
+
+def choose_prior(net: torch.nn.Module, norm: Normalization, files: list[Path],
+                 candidates: list[float], device: str = "cpu", inputs: str = "paper"
+                 ) -> tuple[float | None, dict[str, float]]:
+    """The prior worth (``networks.shrink``) among ``candidates`` and None (no shrinking) whose
+    ``worst_ratio`` over ``files`` (the validation split) is lowest, and every candidate's
+    ratio (key ``"none"`` for None). The network runs once per crop."""
+    options: list[float | None] = [None, *candidates]
+    scores = {p: Scores() for p in options}
+    raw = Scores()
+    for f in files:
+        ex = CropExamples.load(f)
+        x, _ = predict(net, norm, ex, device, inputs)
+        m, n = raw_means(ex), counts(ex)
+        raw.add(m, ex)
+        for p in options:
+            scores[p].add(x if p is None else shrink(x, m, n, p), ex)
+    ratios = {p: worst_ratio(scores[p], raw) for p in options}
+    best = min(options, key=lambda p: ratios[p])
+    return best, {("none" if p is None else f"{p:g}"): r for p, r in ratios.items()}

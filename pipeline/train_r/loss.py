@@ -33,6 +33,12 @@ not more. ``E`` is the mean of the pixel's whole GT field, of which a depth-d ch
 ``16^-d`` share: that correlation biases the minimizer by about ``-r_E^2`` at depth 1, with
 ``r_E`` the relative error of ``E`` (the dataset card's median per base scene: 0.1-13 %, so
 below 2 %), and negligibly deeper down.
+
+**Weighing by samples per block** (``spb_weights``): the raw means' error falls as ``1/spb``,
+so at high spb the network has to be much more exact to beat them, while an unweighted loss
+spends itself on the low-spb examples, whose errors are largest. Each example's terms are
+multiplied by ``spb^a`` over the batch's mean (the manifest's ``spb_weight_exponent``); a
+weight that depends only on the input keeps every loss's minimizer where it was.
 """
 
 from __future__ import annotations
@@ -45,30 +51,40 @@ REL_EPS = 0.01
 ``level_l2`` (as the evaluation floors)."""
 
 
+def _masked_mean(err: torch.Tensor, mask: torch.Tensor, weight: torch.Tensor | None
+                 ) -> torch.Tensor:
+    """Mean of ``err`` (B, 16, 3, H, W) over the masked pixels' children and channels, each
+    example's terms times ``weight`` (B,) (None: 1), over the same count."""
+    m = mask[:, None, None].to(err.dtype)
+    if weight is not None:
+        m = m * weight.to(err.dtype)[:, None, None, None, None]
+    count = mask.to(err.dtype).sum() * err.shape[1] * err.shape[2]
+    return (err * m).sum() / count.clamp(min=1.0)
+
+
 def l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
-       reference: torch.Tensor | None = None) -> torch.Tensor:
-    """Masked mean squared error; prediction, target (B, 16, 3, H, W), mask (B, H, W) (every
-    loss takes the pixels' GT levels ``reference`` (B, H, W); only ``level_l2`` reads it)."""
-    m = mask[:, None, None].to(prediction.dtype)
-    err = (prediction - target.clamp(max=TARGET_CLIP)) ** 2 * m
-    return err.sum() / (m.sum() * prediction.shape[1] * prediction.shape[2]).clamp(min=1.0)
+       reference: torch.Tensor | None = None, weight: torch.Tensor | None = None
+       ) -> torch.Tensor:
+    """Masked mean squared error; prediction, target (B, 16, 3, H, W), mask (B, H, W). Every
+    loss takes the pixels' GT levels ``reference`` (B, H, W) (only ``level_l2`` reads it) and
+    per-example weights ``weight`` (B,)."""
+    return _masked_mean((prediction - target.clamp(max=TARGET_CLIP)) ** 2, mask, weight)
 
 
 def rel_l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
-           reference: torch.Tensor | None = None) -> torch.Tensor:
+           reference: torch.Tensor | None = None, weight: torch.Tensor | None = None
+           ) -> torch.Tensor:
     """Masked relative squared error, weighted by the detached prediction (module docstring)."""
-    m = mask[:, None, None].to(prediction.dtype)
     w = 1.0 / (prediction.detach() ** 2 + REL_EPS)
-    err = (prediction - target.clamp(max=TARGET_CLIP)) ** 2 * w * m
-    return err.sum() / (m.sum() * prediction.shape[1] * prediction.shape[2]).clamp(min=1.0)
+    return _masked_mean((prediction - target.clamp(max=TARGET_CLIP)) ** 2 * w, mask, weight)
 
 
 def log_l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
-           reference: torch.Tensor | None = None) -> torch.Tensor:
+           reference: torch.Tensor | None = None, weight: torch.Tensor | None = None
+           ) -> torch.Tensor:
     """The biased counter-example: L2 between log1p of the clamped prediction and the target."""
-    m = mask[:, None, None].to(prediction.dtype)
-    err = (torch.log1p(prediction.clamp(min=0)) - torch.log1p(target.clamp(min=0))) ** 2 * m
-    return err.sum() / (m.sum() * prediction.shape[1] * prediction.shape[2]).clamp(min=1.0)
+    err = (torch.log1p(prediction.clamp(min=0)) - torch.log1p(target.clamp(min=0))) ** 2
+    return _masked_mean(err, mask, weight)
 
 
 LEVEL_MIN = 1e-6
@@ -76,16 +92,21 @@ LEVEL_MIN = 1e-6
 
 
 def level_l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
-             reference: torch.Tensor | None = None) -> torch.Tensor:
+             reference: torch.Tensor | None = None, weight: torch.Tensor | None = None
+             ) -> torch.Tensor:
     """Masked squared error weighed by the detached prediction times the pixel's GT level
     ``reference`` (B, H, W) (module docstring)."""
     if reference is None:
         raise ValueError("level-l2 needs the pixels' GT levels (reference)")
-    m = mask[:, None, None].to(prediction.dtype)
     e = reference.clamp(min=LEVEL_MIN)[:, None, None]
     w = 1.0 / (prediction.detach().abs() * e + REL_EPS * e ** 2)
-    err = (prediction - target.clamp(max=TARGET_CLIP)) ** 2 * w * m
-    return err.sum() / (m.sum() * prediction.shape[1] * prediction.shape[2]).clamp(min=1.0)
+    return _masked_mean((prediction - target.clamp(max=TARGET_CLIP)) ** 2 * w, mask, weight)
+
+
+def spb_weights(spb: torch.Tensor, exponent: float) -> torch.Tensor:
+    """Per-example loss weights ``spb^exponent`` over their batch mean (exponent 0: all 1)."""
+    w = spb.to(torch.float32) ** exponent
+    return w / w.mean().clamp(min=1e-12)
 
 
 LOSSES = {"rel-l2": rel_l2, "level-l2": level_l2, "l2": l2, "log-l2": log_l2}

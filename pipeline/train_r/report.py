@@ -50,6 +50,10 @@ def build_report(name: str, metrics: dict[str, dict[str, Any]]) -> dict[str, Any
                          for k, m in metrics.items()}}
 
 
+def _seconds(s: float | None) -> str:
+    return "-" if s is None else f"{s:.0f}"
+
+
 def markdown(rep: dict[str, Any]) -> str:
     kinds = list(rep["networks"])
     lines = [f"# R-networks on the test split: {rep['manifest']}", "",
@@ -74,7 +78,7 @@ def markdown(rep: dict[str, Any]) -> str:
               "|---|---:|---:|---:|---|"]
     for k, n in rep["networks"].items():
         lines.append(f"| {k} | {n['inference_s_per_megapixel']:.3g} | "
-                     f"{n['train_seconds']:.0f} | {n['steps']} | {n['device']} |")
+                     f"{_seconds(n['train_seconds'])} | {n['steps']} | {n['device']} |")
     return "\n".join(lines) + "\n"
 
 

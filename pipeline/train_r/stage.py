@@ -9,9 +9,13 @@ TensorBoard), scores it and the raw sample means on the test split (``evaluate``
 publishes::
 
     weights.safetensors   the network (``networks.io``: loads without running code), with its
-                          kind, configuration and input normalization in the metadata
-    metrics.json          Fig. 7's errors per (spb, depth) for the network and the raw means,
-                          the inference time per megapixel, the training time and steps
+                          kind, configuration, input normalization and ``prior_samples`` (the
+                          shrinking toward the samples chosen on the validation split,
+                          ``networks.shrink``; None: none) in the metadata
+    metrics.json          Fig. 7's errors per (spb, depth) for the network as stored (with its
+                          prior), without the prior, and for the raw means; the validation
+                          ratios of every prior candidate; the inference time per megapixel,
+                          the training time and steps
     tensorboard/          the training scalars
 
 ``finalize`` writes the comparison of every network (``report``). The report's code is not part
@@ -67,6 +71,9 @@ class TrainRStage(Stage):
         if not train or not test:
             raise InputError(f"train_r: the groundtruth has {len(train)} train and {len(test)} "
                              "test crops; groundtruth.splits must give both at least one")
+        if manifest.train_r.prior_samples and not val:
+            raise InputError("train_r.prior_samples: choosing the prior needs validation crops; "
+                             "groundtruth.splits.validation gives none")
         up = {f"{s}/{t}": crops[t] for t, s in splits.items()}
         return [Task(task_name(kind, inputs),
                      {"kind": kind, "inputs": inputs, "train": train, "validation": val,
@@ -77,7 +84,7 @@ class TrainRStage(Stage):
         import torch
 
         from pipeline.networks.io import save_weights
-        from pipeline.train_r.evaluate import evaluate
+        from pipeline.train_r.evaluate import choose_prior, evaluate
         from pipeline.train_r.prepare import prepare
         from pipeline.train_r.train import train_network
 
@@ -112,14 +119,23 @@ class TrainRStage(Stage):
                                work=work, device=ctx.device, inputs=inputs,
                                validation=val_files,
                                progress=ctx.progress, writer_factory=writer)
+        net = result.net.to(ctx.device)
+        prior, prior_ratios = (choose_prior(net, result.normalization, val_files,
+                                            cfg.prior_samples, ctx.device, inputs)
+                               if cfg.prior_samples else (None, {}))
         meta = {"kind": kind, "inputs": inputs, "config": rcfg.model_dump(mode="json"),
-                "normalization": result.normalization.to_json(), "steps": result.steps}
+                "normalization": result.normalization.to_json(), "steps": result.steps,
+                "prior_samples": prior}
         save_weights(ctx.out_dir / WEIGHTS, result.net.cpu(), meta)
-        net_scores = evaluate(result.net.to(ctx.device), result.normalization, test_files,
-                              ctx.device, inputs)
+        net = result.net.to(ctx.device)
+        net_scores = evaluate(net, result.normalization, test_files, ctx.device, inputs, prior)
+        unshrunk = (evaluate(net, result.normalization, test_files, ctx.device, inputs)
+                    if prior is not None else None)
         raw_scores = evaluate(None, None, test_files)
         atomic_write_json(ctx.out_dir / METRICS, {
             "kind": kind, "inputs": inputs, "network": net_scores, "raw": raw_scores,
+            "prior_samples": prior, "validation_prior_ratios": prior_ratios,
+            "network_without_prior": unshrunk,
             "train_seconds": result.seconds, "final_loss": result.final_loss,
             "validation_loss": result.validation_loss,
             "steps": result.steps, "device": ctx.device,

@@ -6,6 +6,9 @@ batches are a function of the step alone and a run resumed from any checkpoint s
 batches as one that never stopped. Prepared crops are read as batches need them and kept in a
 bounded cache: the split is never all in memory.
 
+Each example's loss can be weighed by its samples per block (``loss.spb_weights``, the
+manifest's ``spb_weight_exponent``); the validation loss is unweighted.
+
 A checkpoint (``runner.checkpoint``, every ``checkpoint_every`` steps) holds the network, the
 Adam state, the input normalization, the configuration, the torch RNG state and the step.
 TensorBoard scalars (loss, learning rate, pixels per second) go to ``work/tensorboard``, which
@@ -31,7 +34,7 @@ from pipeline.networks.inputs import Normalization
 from pipeline.runner.checkpoint import load_checkpoint, save_checkpoint
 from pipeline.train_r.augment import augment
 from pipeline.train_r.examples import INPUTS, CropExamples, select_inputs
-from pipeline.train_r.loss import LOSSES
+from pipeline.train_r.loss import LOSSES, spb_weights
 from pipeline.train_r.prepare import HALF
 
 NORM_CROPS = 16
@@ -65,7 +68,7 @@ class ExampleStore:
         input set ``inputs``."""
         parts = [(self.crop(int(i)), int(j)) for i, j in self.index[picks]]
         out = {k: np.stack([getattr(c, k)[j] for c, j in parts])
-               for k in ("g", "r", "target", "coverage", "mask", "wrap", "reference")}
+               for k in ("g", "r", "target", "coverage", "mask", "wrap", "reference", "spb")}
         for k in (*HALF, "reference"):
             out[k] = out[k].astype(np.float32)
         out["g"], out["r"] = select_inputs(out["g"], out["r"], inputs)
@@ -99,8 +102,11 @@ class TrainResult:
     net: torch.nn.Module
     normalization: Normalization
     steps: int
-    seconds: float
-    final_loss: float
+    seconds: float | None
+    """Training time over every run that made these weights (None: resumed from a checkpoint
+    that does not record it)."""
+    final_loss: float | None
+    """The loss of the last step (None: resumed at the last step from a checkpoint without it)."""
     validation_loss: float | None = None
     """The loss on the validation sample after the last step (None: no validation split)."""
 
@@ -154,7 +160,8 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
     net = make_r_network(rcfg, kind, *INPUTS[inputs]).to(device)
     opt = torch.optim.Adam(net.parameters(), lr=rcfg.learning_rate)
     loss_fn = LOSSES[cfg.loss]
-    start, norm = 0, None
+    start, norm, last_loss = 0, None, None
+    spent: float | None = 0.0  # training seconds of earlier runs (None: unknown)
     found = load_checkpoint(work)
     if found is not None:
         start, state = found
@@ -163,12 +170,16 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
         opt.load_state_dict(ck["opt"])
         torch.set_rng_state(ck["torch_rng"])
         norm = Normalization(ck["norm_mean"].numpy(), ck["norm_std"].numpy())
+        # Resumed at the last step, no step runs: the loss is the checkpoint's (older
+        # checkpoints have none).
+        last_loss = float(ck["loss"]) if "loss" in ck else None
+        spent = float(ck["seconds"]) if "seconds" in ck else None
     if norm is None:
         norm = measure_normalization(store, inputs)
     writer = writer_factory(work / "tensorboard") if writer_factory else None
     val = validation_batch(validation or [], inputs, seed)
     val_loss: float | None = None
-    t0, pixels, last_loss = time.perf_counter(), 0.0, float("nan")
+    t0, pixels = time.perf_counter(), 0.0
     bar = progress(total=cfg.steps, desc=kind, initial=start) if progress else None
     for step in range(start, cfg.steps):
         rng = np.random.default_rng([seed, step])
@@ -178,7 +189,9 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
             b = augment(b, rng, cfg.dark_stripes)
         x = to_tensors(b, device)
         net.train()
-        loss = loss_fn(covered(net, norm, x), x["target"], x["mask"], x["reference"])
+        weight = (spb_weights(x["spb"], cfg.spb_weight_exponent)
+                  if cfg.spb_weight_exponent else None)
+        loss = loss_fn(covered(net, norm, x), x["target"], x["mask"], x["reference"], weight)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.clip_grad_norm:
@@ -201,7 +214,9 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
                     writer.add_scalar("loss/validation", val_loss, done)
             buf = io.BytesIO()
             torch.save({"net": net.state_dict(), "opt": opt.state_dict(),
-                        "torch_rng": torch.get_rng_state(),
+                        "torch_rng": torch.get_rng_state(), "loss": last_loss,
+                        "seconds": (None if spent is None
+                                    else spent + time.perf_counter() - t0),
                         "norm_mean": torch.as_tensor(norm.mean),
                         "norm_std": torch.as_tensor(norm.std), "kind": kind,
                         "inputs": inputs,
@@ -215,4 +230,5 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
         writer.close()
     if val is not None and val_loss is None:  # resumed at the last step: nothing ran
         val_loss = validation_loss(net, norm, val, loss_fn, device)
-    return TrainResult(net, norm, cfg.steps, time.perf_counter() - t0, last_loss, val_loss)
+    seconds = None if spent is None else spent + time.perf_counter() - t0
+    return TrainResult(net, norm, cfg.steps, seconds, last_loss, val_loss)

@@ -59,6 +59,7 @@ CASES = [
     ("name: x\nseed: 1\nscenegen:\n  randomize:\n    textures: {patterns: [plaid]}\n",
      "scenegen.randomize.textures.patterns.0 = 'plaid'"),
     ("name: x\nseed: 1\ngroundtruth:\n  block_depths: [1, 3]\n", "must be 1, 2, ..., D"),
+    ("name: x\nseed: 1\ntrain_r:\n  prior_samples: [4, 0]\n", "prior_samples must be > 0"),
 ]
 
 ROOT = Path(__file__).resolve().parents[2]

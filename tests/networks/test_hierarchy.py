@@ -246,3 +246,22 @@ def test_a_trained_network_runs_on_whole_hierarchies_through_its_input_encoding(
         out2 = reconstruct_hierarchy(rec, g2, hs, brighter, encode=linear_encode).values
     assert torch.isfinite(out).all() and (out >= 0).all() and out.abs().sum() > 0
     torch.testing.assert_close(out2, out * 1e4, rtol=3e-3, atol=1e-2)  # float32
+
+
+def test_a_prior_shrinks_every_child_toward_its_own_samples():
+    """With ``prior_samples`` each block's value is (n0 x + n m) / (n0 + n) of the network's
+    value x and its samples' mean m and count n; an empty child keeps x."""
+    rng = np.random.default_rng(4)
+    hs = [_deep_hierarchy(rng, k) for k in (3, 12, 25)]
+    ss = [_samples(rng, h, empty=0.3) for h in hs]
+    torch.manual_seed(3)
+    net = make_r_network(TINY, "image-direction", 5)
+    g = torch.randn(len(hs), 5, H, W)
+    with torch.no_grad():
+        plain = reconstruct_hierarchy(net, g, hs, ss, fill_empty=False)
+        shrunk = reconstruct_hierarchy(net, g, hs, ss, fill_empty=False, prior_samples=4.0)
+    n = plain.stats.count[..., None]
+    want = (4.0 * plain.values + n * plain.stats.mean) / (4.0 + n)
+    assert torch.allclose(shrunk.values, want, atol=1e-5)
+    assert (n == 0).any() and torch.equal(shrunk.values[(n == 0).expand_as(want)],
+                                          plain.values[(n == 0).expand_as(want)])

@@ -9,7 +9,7 @@ import torch
 
 from pipeline.manifest.schema import RNetworkConfig
 from pipeline.networks import make_r_network
-from pipeline.train_r.loss import LOSSES
+from pipeline.train_r.loss import LOSSES, spb_weights
 
 CFG = RNetworkConfig(image_layers=1, image_kernels=8, image_kernel_size=1, block_features=4,
                      direction_layers=1, direction_kernels=8, direction_kernel_size=3)
@@ -99,3 +99,26 @@ def test_the_level_loss_needs_the_levels():
     t = torch.ones(1, 16, 3, 1, 1)
     with pytest.raises(ValueError, match="reference"):
         LOSSES["level-l2"](t, t, torch.ones(1, 1, 1, dtype=torch.bool))
+
+
+@pytest.mark.parametrize("name", sorted(LOSSES))
+def test_per_example_weights_split_the_loss_over_examples(name):
+    rng = np.random.default_rng(3)
+    x = torch.as_tensor(rng.random((2, 16, 3, 4, 4)) + 0.1)
+    y = torch.as_tensor(rng.random((2, 16, 3, 4, 4)) + 0.1)
+    mask = torch.as_tensor(rng.random((2, 4, 4)) < 0.7)
+    level = y.mean((1, 2))
+    f = LOSSES[name]
+    whole = f(x, y, mask, level)
+    first = f(x, y, mask, level, torch.tensor([1.0, 0.0], dtype=x.dtype))
+    second = f(x, y, mask, level, torch.tensor([0.0, 1.0], dtype=x.dtype))
+    assert torch.allclose(first + second, whole)
+    assert not torch.allclose(first, whole)
+    assert torch.allclose(f(x, y, mask, level, torch.ones(2, dtype=x.dtype)), whole)
+
+
+def test_spb_weights_grow_with_spb_and_average_to_one():
+    spb = torch.tensor([1, 2, 4, 16], dtype=torch.int32)
+    w = spb_weights(spb, 1.0)
+    assert torch.allclose(w.mean(), torch.tensor(1.0)) and torch.allclose(w / w[0], spb / 1.0)
+    assert torch.equal(spb_weights(spb, 0.0), torch.ones(4))

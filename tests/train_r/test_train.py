@@ -124,6 +124,12 @@ def test_a_killed_training_resumes_to_the_same_weights(hdr_crops, tmp_path, monk
     for (ka, a), (kb, b) in zip(whole.net.state_dict().items(), again.net.state_dict().items(),
                                 strict=True):
         assert ka == kb and torch.equal(a, b), ka
+    # Killed after the last checkpoint, before the outputs: the rerun trains nothing and still
+    # reports the last step's loss (a NaN here once failed every such task at its JSON).
+    final = train_network("image-direction", files, RCFG, cfg, seed=9, work=tmp_path / "b")
+    assert final.final_loss == whole.final_loss and np.isfinite(final.final_loss)
+    # The training time is the checkpoint's: the runs before, not this one's few milliseconds.
+    assert final.seconds is not None and 0.5 * again.seconds < final.seconds <= again.seconds
 
 
 @pytest.mark.slow
@@ -207,3 +213,51 @@ def test_prepared_targets_beyond_half_precision_are_kept_in_float32():
     kept = storable("target", big)
     assert kept.dtype == np.float32 and np.isfinite(kept).all()
     assert storable("scale", big).dtype == np.float32  # not a half-precision field
+
+
+@pytest.mark.slow
+def test_the_stage_chooses_the_prior_on_the_validation_split_and_stores_it(mi, tmp_path):
+    """Train, validation and test on three scenes: the stage stores the candidate (or none)
+    with the lowest worst network/raw ratio on validation, and scores the test split with it.
+    A prior worth a million samples is the network alone; without validation crops a prior
+    is refused."""
+    import json
+
+    from pipeline.errors import InputError
+    from pipeline.manifest import parse_manifest
+    from pipeline.networks import load_weights
+    from pipeline.train_r import METRICS, WEIGHTS
+    from pipeline.train_r.stage import TrainRStage
+
+    scenes = {"corner": corner(tmp_path / "c"), "bright": tiny_light_room(tmp_path / "b", 1e3),
+              "dim": tiny_light_room(tmp_path / "d", 1.0)}
+    base = _manifest(scenes).model_dump(mode="json")
+    base["groundtruth"]["splits"] = {"train": ["corner"], "validation": ["bright"],
+                                     "test": ["dim"]}
+    base["networks"]["r"].update(RCFG.model_dump(mode="json"))
+    base["train_r"].update({"networks": ["image-direction"], "steps": 20, "batch_size": 2,
+                            "checkpoint_every": 10, "loss": "level-l2",
+                            "spb_weight_exponent": 1.0, "prior_samples": [1.0, 1e6]})
+    m = parse_manifest(base)
+    root = tmp_path / "run"
+    assert _run(ScenegenStage(), m, root).failed == {}
+    _groundtruth(m, root)
+    assert _run(TrainRStage(), m, root).failed == {}
+    (folder,) = StageOutputs.load(root, "train_r").tasks.values()
+    metrics = json.loads((folder / METRICS).read_text())
+    ratios = metrics["validation_prior_ratios"]
+    assert set(ratios) == {"none", "1", "1e+06"} and all(r > 0 for r in ratios.values())
+    assert abs(ratios["1e+06"] / ratios["none"] - 1) < 1e-3
+    chosen = metrics["prior_samples"]
+    assert ratios["none" if chosen is None else f"{chosen:g}"] == min(ratios.values())
+    _, meta = load_weights(folder / WEIGHTS)
+    assert meta["prior_samples"] == chosen
+    if chosen is None:
+        assert metrics["network_without_prior"] is None
+    else:
+        assert metrics["network"] != metrics["network_without_prior"]
+    gt = StageOutputs.load(root, "groundtruth")
+    no_validation = StageOutputs(gt.stage, gt.root, {t: f for t, f in gt.tasks.items()
+                                                     if not t.startswith("bright")})
+    with pytest.raises(InputError, match="prior_samples"):
+        TrainRStage().tasks(m, {"groundtruth": no_validation})

@@ -23,7 +23,7 @@ from pipeline.networks import load_weights
 from pipeline.networks.inputs import Normalization
 from pipeline.train_r.augment import augment
 from pipeline.train_r.evaluate import predict
-from pipeline.train_r.loss import LOSSES, REL_EPS, TARGET_CLIP
+from pipeline.train_r.loss import LOSSES, REL_EPS, TARGET_CLIP, spb_weights
 from pipeline.train_r.train import ExampleStore, covered, to_tensors
 from tools.pilots._common import bench_ratios, living_room_sets, split_files, test_table
 
@@ -38,16 +38,6 @@ def integral_term(x: torch.Tensor, y: torch.Tensor, mask: torch.Tensor, level: t
     return ((xi - yi) ** 2 * w * m).sum() / (m.sum() * 3).clamp(min=1.0)
 
 
-def weighted_level_l2(x: torch.Tensor, y: torch.Tensor, mask: torch.Tensor,
-                      level: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-    """``level-l2`` with each example's errors times ``w`` (B,), over the same masked count."""
-    m = mask[:, None, None].to(x.dtype)
-    e = level.clamp(min=1e-6)[:, None, None]
-    we = w[:, None, None, None, None] / (x.detach().abs() * e + REL_EPS * e ** 2)
-    err = (x - y.clamp(max=TARGET_CLIP)) ** 2 * we * m
-    return err.sum() / (m.sum() * x.shape[1] * x.shape[2]).clamp(min=1.0)
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=Path, default=Path("runs"))
@@ -56,7 +46,7 @@ def main() -> None:
     p.add_argument("--integral", action="store_true", help="add the parent's integral term")
     p.add_argument("--stripes", type=float, default=0.0, help="dark-stripe probability")
     p.add_argument("--spb-weights", action="store_true",
-                   help="weigh each example by its spb over the batch's mean spb (level-l2)")
+                   help="weigh each example by its spb over the batch's mean spb")
     p.add_argument("--steps", type=int, default=2500)
     a = p.parse_args()
     torch.set_num_threads(1)
@@ -74,12 +64,8 @@ def main() -> None:
         x = to_tensors(b, "cpu")
         net.train()
         y = covered(net, norm, x)
-        if a.spb_weights:
-            spb = torch.as_tensor([float(store.crop(int(i)).spb[j])
-                                   for i, j in store.index[picks]])
-            loss = weighted_level_l2(y, x["target"], x["mask"], x["reference"], spb / spb.mean())
-        else:
-            loss = loss_fn(y, x["target"], x["mask"], x["reference"])
+        weight = spb_weights(x["spb"], 1.0) if a.spb_weights else None
+        loss = loss_fn(y, x["target"], x["mask"], x["reference"], weight)
         if a.integral:
             loss = loss + integral_term(y, x["target"], x["mask"], x["reference"])
         opt.zero_grad()

@@ -1,7 +1,8 @@
-"""Pilot (not a stage): shrink a trained network's values toward the pixels' own sample means.
+"""Pilot: shrink a trained network's values toward the pixels' own sample means, per ``n0``.
 
-``(n0 x + n m) / (n0 + n)`` per child, with ``x`` the network's value, ``m`` the sample mean and
-``n`` its count: the network as a prior worth ``n0`` samples. Prints the worst network/raw
+``(n0 x + n m) / (n0 + n)`` per child (``networks.shrink``, which the train_r stage now applies
+with ``n0`` chosen on the validation split), with ``x`` the network's value, ``m`` the sample
+mean and ``n`` its count: the network as a prior worth ``n0`` samples. Prints the worst network/raw
 ratio over spb (``bench reconstruct``'s) for each ``n0`` on the validation and test splits of
 the cpu run and on the living-room crops that ``bench reconstruct`` made.
 
@@ -14,12 +15,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
 import torch
 
-from pipeline.networks import load_weights
+from pipeline.networks import load_weights, shrink
 from pipeline.networks.inputs import Normalization
-from pipeline.train_r.evaluate import predict, raw_means
+from pipeline.train_r.evaluate import counts, predict, raw_means
 from tools.pilots._common import bench_ratios, living_room_sets, split_files
 
 PRIORS = (None, 1, 2, 4, 8, 16, 32)
@@ -38,9 +38,8 @@ def main() -> None:
 
     def shrunk(ex):
         x = predict(net, norm, ex, "cpu", meta["inputs"])[0]
-        n = np.expm1(ex.r[:, :, 4:5].astype(np.float64))  # the extended set's counts
-        raw = raw_means(ex)
-        return {n0: x if n0 is None else (n0 * x + n * raw) / (n0 + n) for n0 in PRIORS}
+        n, raw = counts(ex), raw_means(ex)
+        return {n0: shrink(x, raw, n, n0) for n0 in PRIORS}
 
     for name, files in sets.items():
         for n0, (ratio, rows) in bench_ratios(shrunk, files).items():
