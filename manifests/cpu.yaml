@@ -71,8 +71,8 @@ train_r:
   loss: level-l2            # an overestimate of a dark pixel costs in proportion (loss.py)
   dark_stripes: 1.0         # a dark stripe in every example (augment.py; 0.5 was worse)
   spb_weight_exponent: 1.0  # each example's loss times its spb over the batch mean (loss.py)
-  # No prior_samples: validation (cove-light) picks 16, which hurt the test split, veach-lamp
-  # and sponza (docs/train_r.md); `bench reconstruct --prior-samples N` tries one on a scene.
+  prior_samples: [1, 2, 4, 8, 16, 32]  # shrink toward the samples, n0 chosen on validation
+  # (16 in the run of docs/train_r.md: the worst ratio over the unseen scenes 1.23, not 2.17)
   cached_crops: 256         # every train crop stays in memory (half precision, about 3 GB)
   threads: 1
   checkpoint_every: 500
