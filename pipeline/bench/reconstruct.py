@@ -52,15 +52,13 @@ def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path
     """The scores of module docstring; ``prior_samples``: ``"stored"`` (the checkpoint's), None
     (no shrinking) or a prior worth; ``gt_samples_per_cell``: a denser GT than the training's
     (None: the training's), so that the GT's own noise weighs less in both scores."""
-    import numpy as np
-
     from pipeline.groundtruth.stage import GroundtruthStage
     from pipeline.networks import load_weights
     from pipeline.networks.inputs import Normalization
     from pipeline.runner import SerialExecutor, StageOutputs, run_stage
     from pipeline.scenegen.stage import ScenegenStage
     from pipeline.train_r import WEIGHTS
-    from pipeline.train_r.evaluate import evaluate
+    from pipeline.train_r.evaluate import per_spb, score
     from pipeline.train_r.prepare import prepare
 
     checkpoint, scene, out = Path(checkpoint), Path(scene), Path(out)
@@ -79,23 +77,13 @@ def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path
     norm = Normalization.from_json(meta["normalization"])
     inputs = meta.get("inputs", "paper")
     prior = meta.get("prior_samples") if prior_samples == "stored" else prior_samples
-    scores = {"network": evaluate(net, norm, files, device, inputs, prior),
-              "raw": evaluate(None, None, files)}
-    per_spb: dict[int, dict[str, float]] = {}
-    for who, s in scores.items():
-        for e in s["errors"]:
-            d = per_spb.setdefault(e["spb"], {"network": 0.0, "raw": 0.0, "pixels": 0})
-            d[who] += e["block_rmse"] * e["pixels"]
-            if who == "raw":
-                d["pixels"] += e["pixels"]
-    rows = {spb: {"network_block_rmse": d["network"] / max(d["pixels"], 1),
-                  "raw_block_rmse": d["raw"] / max(d["pixels"], 1)} for spb, d in
-            sorted(per_spb.items())}
-    for r in rows.values():
-        r["ratio"] = r["network_block_rmse"] / max(r["raw_block_rmse"], 1e-300)
+    nets, raw, speed = score(net, norm, files, device, inputs, (prior,))
+    rows = {spb: {"network_block_rmse": a, "raw_block_rmse": b,
+                  "ratio": a / max(b, 1e-300)}
+            for spb, (a, b) in per_spb(nets[prior], raw).items()}
     return {"checkpoint": str(checkpoint), "scene": str(scene), "kind": meta["network"]["kind"],
             "inputs": inputs, "prior_samples": prior,
             "gt_samples_per_cell": manifest.groundtruth.gt_samples_per_cell,
             "crops": len(files), "width": width, "spb": rows,
-            "ratio": float(np.max([r["ratio"] for r in rows.values()])),
-            "inference_s_per_megapixel": scores["network"]["inference_s_per_megapixel"]}
+            "ratio": max(r["ratio"] for r in rows.values()),
+            "inference_s_per_megapixel": speed}

@@ -60,12 +60,10 @@ def counts(ex: CropExamples) -> np.ndarray:
 
 @torch.no_grad()
 def predict(net: torch.nn.Module, norm: Normalization, ex: CropExamples, device: str = "cpu",
-            inputs: str = "paper", batch: int = 16, prior_samples: float | None = None
-            ) -> tuple[np.ndarray, float]:
+            inputs: str = "paper", batch: int = 16) -> tuple[np.ndarray, float]:
     """The network's child values for every example of a crop (clamped at 0: radiance is not
     negative, and the clamp can only bring a value nearer its target; times the children's
-    covered fractions, as in training), with ``prior_samples`` shrunk toward the children's own
-    sample means (``networks.shrink``), and the seconds it took."""
+    covered fractions, as in training), and the seconds it took."""
     net.eval()
     out, t = [], 0.0
     for i in range(0, len(ex.wrap), batch):
@@ -81,10 +79,7 @@ def predict(net: torch.nn.Module, norm: Normalization, ex: CropExamples, device:
             torch.cuda.synchronize()
         t += time.perf_counter() - t0
         out.append(y.cpu().numpy())
-    x = np.concatenate(out)
-    if prior_samples is not None:
-        x = shrink(x, raw_means(ex), counts(ex), prior_samples).astype(np.float32)
-    return x, t
+    return np.concatenate(out), t
 
 
 def levels(ex: CropExamples) -> np.ndarray:
@@ -126,52 +121,55 @@ class Scores:
                 for (s, d), v in sorted(self.sums.items())]
 
 
-def evaluate(net: torch.nn.Module | None, norm: Normalization | None, files: list[Path],
-             device: str = "cpu", inputs: str = "paper", prior_samples: float | None = None
-             ) -> dict[str, Any]:
-    """Scores of ``net`` (None: the raw means) over the prepared test ``files``, with the
-    network's inference time per megapixel (one parent's 16 children per pixel)."""
-    scores, seconds, pixels = Scores(), 0.0, 0
+Prior = float | None
+"""A prior worth for ``networks.shrink`` (None: the network's values as they are)."""
+
+
+def score(net: torch.nn.Module, norm: Normalization, files: list[Path], device: str = "cpu",
+          inputs: str = "paper", priors: tuple[Prior, ...] = (None,)
+          ) -> tuple[dict[Prior, Scores], Scores, float]:
+    """Over the prepared ``files``, each crop loaded and the network run once: the network's
+    ``Scores`` shrunk with each of ``priors`` toward the children's sample means, the raw
+    means' ``Scores``, and the network's inference time per megapixel (one parent's 16
+    children per pixel)."""
+    nets, raw = {p: Scores() for p in priors}, Scores()
+    seconds, pixels = 0.0, 0
     for f in files:
         ex = CropExamples.load(f)
-        if net is None:
-            pred = raw_means(ex)
-        else:
-            pred, t = predict(net, norm, ex, device, inputs, prior_samples=prior_samples)
-            seconds += t
-            pixels += int(np.prod(ex.mask.shape))
-        scores.add(pred, ex)
-    out: dict[str, Any] = {"errors": scores.table()}
-    if net is not None:
-        out["inference_s_per_megapixel"] = seconds / max(pixels, 1) * 1e6
-    return out
+        x, t = predict(net, norm, ex, device, inputs)
+        seconds += t
+        pixels += int(np.prod(ex.mask.shape))
+        m = raw_means(ex)
+        raw.add(m, ex)
+        n = counts(ex)
+        for p in priors:
+            nets[p].add(x if p is None else shrink(x, m, n, p).astype(np.float32), ex)
+    return nets, raw, seconds / max(pixels, 1) * 1e6
+
+
+def per_spb(net: Scores, raw: Scores) -> dict[int, tuple[float, float]]:
+    """``bench reconstruct``'s rows: per spb the block rMSE over every depth's pixels, of the
+    network and of the raw means."""
+    sums: dict[int, np.ndarray] = defaultdict(lambda: np.zeros(3))
+    for (spb, depth), v in net.sums.items():
+        sums[spb] += [v[0], raw.sums[(spb, depth)][0], v[2]]
+    return {s: (float(a / max(n, 1)), float(b / max(n, 1))) for s, (a, b, n) in
+            sorted(sums.items())}
 
 
 def worst_ratio(net: Scores, raw: Scores) -> float:
-    """``bench reconstruct``'s criterion: per spb the block rMSE summed over depths (pixel
-    weighted) against the raw means', the worst over spb."""
-    per: dict[int, np.ndarray] = defaultdict(lambda: np.zeros(2))
-    for (spb, depth), v in net.sums.items():
-        per[spb] += [v[0], raw.sums[(spb, depth)][0]]
-    return max(float(a / max(b, 1e-300)) for a, b in per.values())
+    """``bench reconstruct``'s criterion: the worst over spb of ``per_spb``'s network/raw."""
+    return max(a / max(b, 1e-300) for a, b in per_spb(net, raw).values())
 
 
 def choose_prior(net: torch.nn.Module, norm: Normalization, files: list[Path],
                  candidates: list[float], device: str = "cpu", inputs: str = "paper"
-                 ) -> tuple[float | None, dict[str, float]]:
+                 ) -> tuple[Prior, dict[str, float]]:
     """The prior worth (``networks.shrink``) among ``candidates`` and None (no shrinking) whose
     ``worst_ratio`` over ``files`` (the validation split) is lowest, and every candidate's
-    ratio (key ``"none"`` for None). The network runs once per crop."""
-    options: list[float | None] = [None, *candidates]
-    scores = {p: Scores() for p in options}
-    raw = Scores()
-    for f in files:
-        ex = CropExamples.load(f)
-        x, _ = predict(net, norm, ex, device, inputs)
-        m, n = raw_means(ex), counts(ex)
-        raw.add(m, ex)
-        for p in options:
-            scores[p].add(x if p is None else shrink(x, m, n, p), ex)
-    ratios = {p: worst_ratio(scores[p], raw) for p in options}
+    ratio (key ``"none"`` for None)."""
+    options: tuple[Prior, ...] = (None, *candidates)
+    nets, raw, _ = score(net, norm, files, device, inputs, options)
+    ratios = {p: worst_ratio(nets[p], raw) for p in options}
     best = min(options, key=lambda p: ratios[p])
     return best, {("none" if p is None else f"{p:g}"): r for p, r in ratios.items()}

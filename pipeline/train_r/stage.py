@@ -84,7 +84,7 @@ class TrainRStage(Stage):
         import torch
 
         from pipeline.networks.io import save_weights
-        from pipeline.train_r.evaluate import choose_prior, evaluate
+        from pipeline.train_r.evaluate import choose_prior, score
         from pipeline.train_r.prepare import prepare
         from pipeline.train_r.train import train_network
 
@@ -119,23 +119,22 @@ class TrainRStage(Stage):
                                work=work, device=ctx.device, inputs=inputs,
                                validation=val_files,
                                progress=ctx.progress, writer_factory=writer)
-        net = result.net.to(ctx.device)
-        prior, prior_ratios = (choose_prior(net, result.normalization, val_files,
-                                            cfg.prior_samples, ctx.device, inputs)
+        net, norm = result.net, result.normalization
+        prior, prior_ratios = (choose_prior(net, norm, val_files, cfg.prior_samples,
+                                            ctx.device, inputs)
                                if cfg.prior_samples else (None, {}))
         meta = {"kind": kind, "inputs": inputs, "config": rcfg.model_dump(mode="json"),
-                "normalization": result.normalization.to_json(), "steps": result.steps,
-                "prior_samples": prior}
-        save_weights(ctx.out_dir / WEIGHTS, result.net.cpu(), meta)
-        net = result.net.to(ctx.device)
-        net_scores = evaluate(net, result.normalization, test_files, ctx.device, inputs, prior)
-        unshrunk = (evaluate(net, result.normalization, test_files, ctx.device, inputs)
-                    if prior is not None else None)
-        raw_scores = evaluate(None, None, test_files)
+                "normalization": norm.to_json(), "steps": result.steps, "prior_samples": prior}
+        save_weights(ctx.out_dir / WEIGHTS, net, meta)  # it copies the weights to the CPU
+        nets, raw, speed = score(net, norm, test_files, ctx.device, inputs,
+                                 (prior,) if prior is None else (prior, None))
         atomic_write_json(ctx.out_dir / METRICS, {
-            "kind": kind, "inputs": inputs, "network": net_scores, "raw": raw_scores,
+            "kind": kind, "inputs": inputs,
+            "network": {"errors": nets[prior].table(), "inference_s_per_megapixel": speed},
+            "raw": {"errors": raw.table()},
             "prior_samples": prior, "validation_prior_ratios": prior_ratios,
-            "network_without_prior": unshrunk,
+            "network_without_prior": (None if prior is None
+                                      else {"errors": nets[None].table()}),
             "train_seconds": result.seconds, "final_loss": result.final_loss,
             "validation_loss": result.validation_loss,
             "steps": result.steps, "device": ctx.device,
