@@ -7,7 +7,7 @@ from pathlib import Path
 
 from pipeline.runner.task import source_hash
 from pipeline.train_r import examples, prepare
-from pipeline.train_r.evaluate import Scores, errors, predict, raw_means
+from pipeline.train_r.evaluate import Scores, per_spb, predict, raw_means, worst_ratio
 from pipeline.train_r.examples import CropExamples
 
 
@@ -20,35 +20,43 @@ def split_files(runs: Path, checkpoint: Path, split: str) -> list[Path]:
     return [f for f in files if f.is_file()]
 
 
+def newest(folder: Path, n: int | None = None) -> list[Path]:
+    """The ``n`` most recently prepared files of ``folder`` (all if None), sorted by name: a
+    bench folder keeps the crops of earlier dataset settings beside the current ones."""
+    fs = sorted(folder.glob("*.npz"), key=lambda p: p.stat().st_mtime)
+    return sorted(fs[-n:] if n else fs)
+
+
 def living_room_sets(runs: Path) -> dict[str, list[Path]]:
     """The prepared crops that ``bench reconstruct`` made on living-room (newest per folder)."""
-    def newest(folder: Path, n: int | None) -> list[Path]:
-        fs = sorted(folder.glob("*.npz"), key=lambda p: p.stat().st_mtime)
-        return sorted(fs[-n:] if n else fs)
     return {"W64": newest(runs / "recon-living-64/prepared", 3),
             "W128": newest(runs / "recon-living-128/prepared", 3),
-            "W128-8crops": newest(runs / "recon-living-128-c8/prepared", None)}
+            "W128-8crops": newest(runs / "recon-living-128-c8/prepared")}
 
 
 def bench_ratios(preds, files: list[Path]) -> dict:
     """``bench reconstruct``'s ratio for each prediction ``preds(ex)`` returns (a dict: name ->
-    child values): per spb the block rMSE over depths against the raw means', and the worst."""
-    per: dict = {}
+    child values): (the worst over spb, {spb: network/raw block rMSE})."""
+    nets: dict = {}
+    raw = Scores()
     for f in files:
         ex = CropExamples.load(f)
-        br, _ = errors(raw_means(ex), ex)
+        raw.add(raw_means(ex), ex)
         for name, pred in preds(ex).items():
-            bn, _ = errors(pred, ex)
-            for e in range(len(ex.wrap)):
-                m = ex.mask[e]
-                d = per.setdefault(name, {}).setdefault(int(ex.spb[e]), [0.0, 0.0])
-                d[0] += bn[e][m].sum()
-                d[1] += br[e][m].sum()
+            nets.setdefault(name, Scores()).add(pred, ex)
     out = {}
-    for name, spbs in per.items():
-        rows = {s: a / b for s, (a, b) in sorted(spbs.items())}
-        out[name] = (max(rows.values()), rows)
+    for name, sc in nets.items():
+        rows = {s: a / b for s, (a, b) in per_spb(sc, raw).items()}
+        out[name] = (worst_ratio(sc, raw), rows)
     return out
+
+
+def print_ratios(sets: dict[str, list[Path]], preds) -> None:
+    """``bench_ratios`` of every prediction on every named set of files, one line each."""
+    for name, files in sets.items():
+        for who, (ratio, rows) in bench_ratios(preds, files).items():
+            print(f"{name} {who}: ratio {ratio:.3g}",
+                  {s: round(float(v), 3) for s, v in rows.items()}, flush=True)
 
 
 def test_table(net, norm, inputs: str, files: list[Path]) -> list[tuple[int, int, float, float]]:

@@ -32,7 +32,7 @@ from pipeline.train_r.evaluate import predict
 from pipeline.train_r.examples import CropExamples, select_inputs
 from pipeline.train_r.loss import level_l2, spb_weights
 from pipeline.train_r.train import ExampleStore, to_tensors
-from tools.pilots._common import bench_ratios, split_files
+from tools.pilots._common import newest, print_ratios, split_files
 
 FEATURES = 5
 
@@ -112,12 +112,8 @@ def main() -> None:
             "validation": split_files(a.runs, a.checkpoint, "validation")}
     for spec in a.bench:
         folder, _, n = spec.partition(":")
-        fs = sorted(Path(folder).glob("*.npz"), key=lambda f: f.stat().st_mtime)
-        sets[spec] = sorted(fs[-int(n):] if n else fs)
-    for name, files in sets.items():
-        for who, (ratio, rows) in bench_ratios(preds, files).items():
-            print(f"{name} {who}: ratio {ratio:.3g}",
-                  {s: round(float(v), 3) for s, v in rows.items()}, flush=True)
+        sets[spec] = newest(Path(folder), int(n) if n else None)
+    print_ratios(sets, preds)
 
 
 if __name__ == "__main__":

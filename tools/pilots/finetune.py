@@ -25,7 +25,7 @@ from pipeline.train_r.augment import augment
 from pipeline.train_r.evaluate import predict
 from pipeline.train_r.loss import LOSSES, REL_EPS, TARGET_CLIP, spb_weights
 from pipeline.train_r.train import ExampleStore, covered, to_tensors
-from tools.pilots._common import bench_ratios, living_room_sets, split_files, test_table
+from tools.pilots._common import living_room_sets, print_ratios, split_files, test_table
 
 
 def integral_term(x: torch.Tensor, y: torch.Tensor, mask: torch.Tensor, level: torch.Tensor
@@ -74,11 +74,8 @@ def main() -> None:
         if step % 500 == 0:
             print(f"step {step} loss {float(loss.detach()):.4g} {time.time() - t0:.0f} s",
                   flush=True)
-    for name, files in living_room_sets(a.runs).items():
-        ratio, rows = bench_ratios(lambda ex: {"net": predict(net, norm, ex, "cpu", inputs)[0]},
-                                   files)["net"]
-        print(f"living-room {name}: ratio {ratio:.3g}",
-              {s: round(float(v), 3) for s, v in rows.items()}, flush=True)
+    print_ratios(living_room_sets(a.runs),
+                 lambda ex: {"network": predict(net, norm, ex, "cpu", inputs)[0]})
     for spb, depth, n, r in test_table(net, norm, inputs, split_files(a.runs, a.checkpoint,
                                                                       "test")):
         print(f"test spb {spb} depth {depth}: {n:.3g} / {r:.3g}")

@@ -20,7 +20,7 @@ import torch
 from pipeline.networks import load_weights, shrink
 from pipeline.networks.inputs import Normalization
 from pipeline.train_r.evaluate import counts, predict, raw_means
-from tools.pilots._common import bench_ratios, living_room_sets, split_files
+from tools.pilots._common import living_room_sets, print_ratios, split_files
 
 PRIORS = (None, 1, 2, 4, 8, 16, 32)
 
@@ -39,12 +39,9 @@ def main() -> None:
     def shrunk(ex):
         x = predict(net, norm, ex, "cpu", meta["inputs"])[0]
         n, raw = counts(ex), raw_means(ex)
-        return {n0: shrink(x, raw, n, n0) for n0 in PRIORS}
+        return {f"n0 {n0}": shrink(x, raw, n, n0) for n0 in PRIORS}
 
-    for name, files in sets.items():
-        for n0, (ratio, rows) in bench_ratios(shrunk, files).items():
-            print(f"{name} n0 {n0}: worst {ratio:.3g}",
-                  {s: round(float(v), 3) for s, v in rows.items()}, flush=True)
+    print_ratios(sets, shrunk)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ from pipeline.networks import load_weights
 from pipeline.networks.inputs import Normalization
 from pipeline.train_r.evaluate import EPS, levels, predict, raw_means
 from pipeline.train_r.examples import CropExamples
+from tools.pilots._common import newest
 
 WORST = 1e-3
 
@@ -35,8 +36,7 @@ def main() -> None:
     torch.set_num_threads(1)
     net, meta = load_weights(a.checkpoint / "weights.safetensors")
     norm = Normalization.from_json(meta["normalization"])
-    files = sorted(a.prepared.glob("*.npz"), key=lambda f: f.stat().st_mtime)
-    files = sorted(files[-a.crops:] if a.crops else files)
+    files = newest(a.prepared, a.crops)
     per: dict[int, dict[str, list[np.ndarray]]] = {}
     for f in files:
         ex = CropExamples.load(f)
