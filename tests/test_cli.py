@@ -77,6 +77,8 @@ def test_run_smoke_says_which_stages_ran(repo_root, tmp_path):
     assert strong["prior_samples"] == 1e9 and abs(strong["ratio"] / rec["ratio"] - 1) < 1e-4
     b = _cli(repo_root, *args, "--prior-samples", "-1")
     assert b.returncode == 2 and "--prior-samples" in b.stderr
+    b = _cli(repo_root, *args, "--prior-samples", "blend")  # smoke trains no blend head
+    assert b.returncode == 2 and "no blend head" in b.stderr
     for stage in ("scenegen", "groundtruth", "train_r", "eval"):
         index = json.loads((root / stage / "index.json").read_text())
         assert index["tasks"]

@@ -120,15 +120,16 @@ def _bench_train_r(args: argparse.Namespace) -> int:
 
 
 def _prior(text: str) -> float | str | None:
-    """``--prior-samples``: a positive number, ``none`` or ``stored``."""
-    if text in ("none", "stored"):
+    """``--prior-samples``: a positive number, ``none``, ``blend`` or ``stored``."""
+    if text in ("none", "stored", "blend"):
         return None if text == "none" else text
     try:
         v = float(text)
     except ValueError:
         v = -1.0
     if not v > 0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, 'none' or 'stored', got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected a number > 0, 'none', 'blend' or 'stored', "
+                                         f"got {text!r}")
     return v
 
 
@@ -270,9 +271,11 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     rc.add_argument("--out", default="runs/bench-reconstruct", help="work folder (default "
                     "%(default)s)")
     rc.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
-    rc.add_argument("--prior-samples", type=_prior, default="stored", metavar="N|none|stored",
-                    help="shrink toward the samples with a prior worth N samples, none, or the "
-                    "checkpoint's own (default)")
+    rc.add_argument("--prior-samples", type=_prior, default="stored",
+                    metavar="N|none|blend|stored",
+                    help="refine the network's values: shrink toward the samples with a prior "
+                    "worth N samples, none, the stored blend head, or as the checkpoint "
+                    "stores (default)")
     rc.add_argument("--gt-samples-per-cell", type=int, default=None, metavar="N",
                     help="GT samples per 256^2 cell (default: the training run's); a denser GT "
                     "puts less of its own noise into both scores")

@@ -4,11 +4,11 @@ The checkpoint is a train_r task folder; its run's ``manifest.resolved.yaml`` gi
 settings it was trained under. The user's scene (Mitsuba 3 XML, legacy 0.6 XML or USD) goes
 through the scenegen and groundtruth stages under those settings (no randomization, the film at
 ``--width``), into ``--out``; each crop's GT fields and sparse buffers are then reconstructed with
-the checkpoint, shrunk toward the samples with the prior the checkpoint stores (or
-``--prior-samples``; ``networks.shrink``), and scored like the train_r test split
-(``train_r.evaluate``). Per samples per block: the network's and the raw means' block rMSE
-(over the depths) and their ratio; ``ratio`` is the worst of those ratios (below 1: the
-network beats the raw means everywhere).
+the checkpoint, refined as the checkpoint stores (its blend head, ``networks.blend``, or its
+prior toward the samples, ``networks.shrink``; or as ``--prior-samples`` says), and scored like
+the train_r test split (``train_r.evaluate``). Per samples per block: the network's and the raw
+means' block rMSE (over the depths) and their ratio; ``ratio`` is the worst of those ratios
+(below 1: the network beats the raw means everywhere).
 """
 
 from __future__ import annotations
@@ -49,16 +49,17 @@ def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path
                       width: int = 128, crops: int = 3, device: str = "cpu",
                       prior_samples: float | str | None = "stored",
                       gt_samples_per_cell: int | None = None) -> dict[str, Any]:
-    """The scores of module docstring; ``prior_samples``: ``"stored"`` (the checkpoint's), None
-    (no shrinking) or a prior worth; ``gt_samples_per_cell``: a denser GT than the training's
+    """The scores of module docstring; ``prior_samples``: ``"stored"`` (the checkpoint's
+    refinement), None (the network alone), ``"blend"`` (the stored blend head) or a prior
+    worth; ``gt_samples_per_cell``: a denser GT than the training's
     (None: the training's), so that the GT's own noise weighs less in both scores."""
     from pipeline.groundtruth.stage import GroundtruthStage
-    from pipeline.networks import load_weights
+    from pipeline.networks import load_blend, load_weights
     from pipeline.networks.inputs import Normalization
     from pipeline.runner import SerialExecutor, StageOutputs, run_stage
     from pipeline.scenegen.stage import ScenegenStage
     from pipeline.train_r import WEIGHTS
-    from pipeline.train_r.evaluate import per_spb, score
+    from pipeline.train_r.evaluate import BLEND, per_spb, score
     from pipeline.train_r.prepare import prepare
 
     checkpoint, scene, out = Path(checkpoint), Path(scene), Path(out)
@@ -76,8 +77,15 @@ def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path
     net, meta = load_weights(checkpoint / WEIGHTS, device=device)
     norm = Normalization.from_json(meta["normalization"])
     inputs = meta.get("inputs", "paper")
-    prior = meta.get("prior_samples") if prior_samples == "stored" else prior_samples
-    nets, raw, speed = score(net, norm, files, device, inputs, (prior,))
+    blend = load_blend(checkpoint / WEIGHTS)
+    if prior_samples == "stored":
+        prior = BLEND if blend is not None else meta.get("prior_samples")
+    else:
+        prior = prior_samples
+    if prior == BLEND and blend is None:
+        raise InputError(f"{checkpoint / WEIGHTS}: --prior-samples blend: the checkpoint stores "
+                         "no blend head")
+    nets, raw, speed = score(net, norm, files, device, inputs, (prior,), blend)
     rows = {spb: {"network_block_rmse": a, "raw_block_rmse": b,
                   "ratio": a / max(b, 1e-300)}
             for spb, (a, b) in per_spb(nets[prior], raw).items()}

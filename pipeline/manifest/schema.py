@@ -496,6 +496,19 @@ class TrainRConfig(Section):
                                        "network/raw ratio over spb on the validation split is "
                                        "stored with the weights and used wherever they are. "
                                        "Empty: no shrinking.")
+    blend_steps: int = Field(0, ge=0, description="Adam steps of the blend head "
+                             "(networks.blend: a learned per-child weight of the samples "
+                             "against the network's value), trained after the network with the "
+                             "network frozen; it is then a candidate beside prior_samples on "
+                             "the validation split. 0: no blend head.")
+    blend_hidden: int = Field(16, ge=1, le=256, description="Width of the blend head's two "
+                              "hidden 1 x 1 layers.")
+    blend_learning_rate: float = Field(1e-3, gt=0, description="Adam's learning rate for the "
+                                       "blend head.")
+    blend_context: bool = Field(True, description="The blend head also sees how much the "
+                                "network disagrees with the samples over the pixel's children "
+                                "and over the whole example (networks.blend), not only at the "
+                                "child.")
     checkpoint_every: int = Field(200, ge=1, description="Steps between checkpoints in the "
                                   "task's work folder (a kill resumes from the last).")
     log_every: int = Field(20, ge=1, description="Steps between TensorBoard scalars.")

@@ -22,6 +22,9 @@ applying it to every internal node. ``reconstruct_hierarchy`` does that for a ba
 - **uncovered children** (``normals``): given each pixel's normal in its tile's frame, every
   decoded child value is multiplied by the child's fraction above the pixel's own surface
   (``networks.coverage``), as in training: the field is 0 below the surface.
+- **refining** (``refine``): then the caller's ``refine(values, r)`` gets the covered linear
+  values and the same inputs ``r`` the network got (``RadianceReconstructor.refine``: the blend
+  head of ``networks.blend``, stored with the weights when the checkpoint chose it).
 - **shrinking** (``prior_samples``): then each child's value is combined with its own samples'
   mean as a prior worth that many samples (``networks.shrink``), as the checkpoint's metadata
   says (``prior_samples``, chosen on the validation split); None leaves the values as they are.
@@ -57,6 +60,8 @@ Encode = Callable[[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor], torc
 r (B, 16, C, H, W): linear child statistics to network inputs."""
 Decode = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 """(out (B, 16, 3, H, W), tile (B,)) -> linear values of the same shape."""
+Refine = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+"""(values (B, 16, 3, H, W), r (B, 16, C, H, W)) -> values of the same shape."""
 
 
 def default_encode(mean: torch.Tensor, var: torch.Tensor, count: torch.Tensor,
@@ -130,6 +135,7 @@ def reconstruct_hierarchy(net: Network, g: torch.Tensor, hierarchies: Sequence[H
                           samples: Sequence[LeafSamples], *, encode: Encode | None = None,
                           decode: Decode | None = None, fill_empty: bool = True,
                           normals: torch.Tensor | None = None,
+                          refine: Refine | None = None,
                           prior_samples: float | None = None,
                           max_nodes_per_call: int | None = None) -> Reconstruction:
     """Reconstruct every block of every tile's hierarchy, top-down (module docstring).
@@ -176,6 +182,8 @@ def reconstruct_hierarchy(net: Network, g: torch.Tensor, hierarchies: Sequence[H
             out = decode(net(g[tile], r, wrap), tile)
             if pixel_normals is not None:
                 out = out * _coverage(layout, pixel_normals, lo, hi).to(out)[:, :, None]
+            if refine is not None:
+                out = refine(out, r)
             if prior_samples is not None:
                 out = shrink(out, _to_maps(mean[:, sl], h, w),
                              _to_maps(count[:, sl, None], h, w).to(out), prior_samples)

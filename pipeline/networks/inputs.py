@@ -145,15 +145,23 @@ class RadianceReconstructor(nn.Module):
     ``linear_encode``). Each example's scale is computed from its inputs as in training (the
     mean child luminance over the pixels that have samples), floored at ``floor``. The network
     was trained on its values times the children's covered fractions: pass
-    ``normals=g[:, TILE_NORMAL]`` to ``reconstruct_hierarchy`` with it.
+    ``normals=g[:, TILE_NORMAL]`` to ``reconstruct_hierarchy`` with it. With a ``blend`` head
+    (``networks.blend``, stored with the weights when the checkpoint chose it), pass
+    ``refine=rec.refine`` too: it blends the covered values with the samples.
     """
 
     def __init__(self, net: nn.Module, norm: Normalization, inputs: str = "paper",
-                 floor: float = SCALE_MIN) -> None:
+                 floor: float = SCALE_MIN, blend: nn.Module | None = None) -> None:
         super().__init__()
         if inputs not in INPUTS:
             raise ValueError(f"unknown input set {inputs!r} (known: {', '.join(INPUTS)})")
         self.net, self.norm, self.inputs, self.floor = net, norm, inputs, floor
+        self.blend = blend
+
+    def encoded(self, stats: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        """(B, 16, 5, H, W) the children's R features (``encode_children``) at scales ``s``."""
+        m = stats.permute(0, 3, 4, 1, 2)  # (B, H, W, 16, 5)
+        return encode_children(m[..., :3], m[..., 3], m[..., 4], s).permute(0, 3, 4, 1, 2)
 
     def scales(self, stats: torch.Tensor, tiles: torch.Tensor | None = None) -> torch.Tensor:
         """(B, H, W) each pixel's scale: the mean over its tile's pixels of the children's mean
@@ -179,11 +187,19 @@ class RadianceReconstructor(nn.Module):
         s = self.scales(stats, tiles)
         g = torch.cat([g[:, :GRADIENTS.start], gradient_channels(g[:, GRADIENTS], s),
                        g[:, GRADIENTS.stop:]], 1)
-        m = stats.permute(0, 3, 4, 1, 2)  # (B, H, W, 16, 5)
-        r = encode_children(m[..., :3], m[..., 3], m[..., 4], s).permute(0, 3, 4, 1, 2)
-        g, r = select_inputs(g, r, self.inputs)
+        g, r = select_inputs(g, self.encoded(stats, s), self.inputs)
         out = self.net(self.norm.apply(g), r.contiguous(), wrap)
         return out.clamp(min=0) * s[:, None, None]
+
+    def refine(self, values: torch.Tensor, stats: torch.Tensor,
+               tiles: torch.Tensor | None = None) -> torch.Tensor:
+        """The blend head's ``(1 - w) x + w m`` of linear ``values`` (B, 16, 3, H, W: ``forward``'s
+        output times the coverage) with the children's samples ``stats`` (scales and ``tiles``
+        as in ``forward``); ``values`` unchanged without a head."""
+        if self.blend is None:
+            return values
+        s = self.scales(stats, tiles)[:, None, None]
+        return self.blend(values / s, self.encoded(stats, s[:, 0, 0])) * s
 
 
 def linear_encode(mean: torch.Tensor, var: torch.Tensor, count: torch.Tensor,

@@ -8,7 +8,9 @@ loads wherever the package is present.
 
 The stored metadata is the caller's dict (normalization, training provenance, ...) plus the key
 ``network``: kind, ``RNetworkConfig`` and input widths, from which ``load_weights`` rebuilds the
-network before loading the weights.
+network before loading the weights. A blend head (``networks.blend``) travels in the same file:
+its tensors under the ``blend.`` prefix and its settings in the metadata's ``blend`` (None: none);
+``load_blend`` rebuilds it.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from typing import Any
 import torch
 
 from pipeline.manifest.schema import RNetworkConfig
+from pipeline.networks.blend import BlendHead
 from pipeline.networks.rnet import RNetwork, make_r_network
 
 try:
@@ -29,6 +32,8 @@ except ImportError:  # pragma: no cover - safetensors is a dependency; this is t
 
 META_KEY = "irfield"
 NETWORK_KEY = "network"
+BLEND_KEY = "blend"
+BLEND_PREFIX = "blend."
 _ZIP_MAGIC = b"PK\x03\x04"  # torch.save's zip format
 
 
@@ -43,17 +48,24 @@ def network_meta(net: RNetwork) -> dict[str, Any]:
 
 
 def save_weights(path: str | Path, net: RNetwork, meta: dict[str, Any],
-                 use_safetensors: bool | None = None) -> None:
-    """Write ``net``'s weights and ``meta`` (JSON-serializable) to ``path``.
+                 use_safetensors: bool | None = None, blend: BlendHead | None = None) -> None:
+    """Write ``net``'s weights, ``blend``'s (if any) and ``meta`` (JSON-serializable) to
+    ``path``.
 
     ``use_safetensors``: None uses it where importable; False forces the torch fallback.
     """
-    if NETWORK_KEY in meta:
-        raise ValueError(f"meta key {NETWORK_KEY!r} is reserved (the network description)")
+    for key in (NETWORK_KEY, BLEND_KEY):
+        if key in meta:
+            raise ValueError(f"meta key {key!r} is reserved (written by save_weights)")
     path = Path(path)
-    full = {**meta, NETWORK_KEY: network_meta(net)}
+    full = {**meta, NETWORK_KEY: network_meta(net),
+            BLEND_KEY: None if blend is None else {"hidden": blend.hidden,
+                                                   "context": blend.context}}
     text = json.dumps(full, sort_keys=True)
     state = {k: v.detach().to("cpu").contiguous() for k, v in net.state_dict().items()}
+    if blend is not None:
+        state.update({BLEND_PREFIX + k: v.detach().to("cpu").contiguous()
+                      for k, v in blend.state_dict().items()})
     use = _st is not None if use_safetensors is None else use_safetensors
     if use:
         if _st is None:
@@ -90,5 +102,19 @@ def load_weights(path: str | Path,
     spec = meta[NETWORK_KEY]
     net = make_r_network(RNetworkConfig(**spec["config"]), spec["kind"], int(spec["g_channels"]),
                          int(spec["r_channels"]))
-    net.load_state_dict(state, strict=True)
+    net.load_state_dict({k: v for k, v in state.items() if not k.startswith(BLEND_PREFIX)},
+                        strict=True)
     return net.to(device).eval(), meta
+
+
+def load_blend(path: str | Path, device: torch.device | str = "cpu") -> BlendHead | None:
+    """The blend head saved with the weights at ``path`` (eval mode, on ``device``), or None
+    where the checkpoint has none."""
+    state, meta = _read(Path(path))
+    spec = meta.get(BLEND_KEY)
+    if spec is None:
+        return None
+    head = BlendHead(int(spec["hidden"]), bool(spec.get("context", False)))
+    head.load_state_dict({k[len(BLEND_PREFIX):]: v for k, v in state.items()
+                          if k.startswith(BLEND_PREFIX)}, strict=True)
+    return head.to(device).eval()

@@ -121,17 +121,34 @@ class Scores:
                 for (s, d), v in sorted(self.sums.items())]
 
 
-Prior = float | None
-"""A prior worth for ``networks.shrink`` (None: the network's values as they are)."""
+Prior = float | str | None
+"""How the network's values are refined: a prior worth for ``networks.shrink``, ``BLEND`` (the
+blend head of ``networks.blend``), or None (the network's values as they are)."""
+BLEND = "blend"
+
+
+def refined(x: np.ndarray, ex: CropExamples, p: Prior,
+            blend: torch.nn.Module | None = None) -> np.ndarray:
+    """The network's values ``x`` of crop ``ex`` refined with ``p`` (``Prior``)."""
+    if p is None:
+        return x
+    if p == BLEND:
+        if blend is None:
+            raise ValueError("the blend refinement needs a blend head")
+        with torch.no_grad():
+            y = blend(torch.as_tensor(x), torch.as_tensor(ex.r.astype(np.float32)))
+        return y.numpy()
+    return shrink(x, raw_means(ex), counts(ex), float(p)).astype(np.float32)
 
 
 def score(net: torch.nn.Module, norm: Normalization, files: list[Path], device: str = "cpu",
-          inputs: str = "paper", priors: tuple[Prior, ...] = (None,)
+          inputs: str = "paper", priors: tuple[Prior, ...] = (None,),
+          blend: torch.nn.Module | None = None
           ) -> tuple[dict[Prior, Scores], Scores, float]:
     """Over the prepared ``files``, each crop loaded and the network run once: the network's
-    ``Scores`` shrunk with each of ``priors`` toward the children's sample means, the raw
-    means' ``Scores``, and the network's inference time per megapixel (one parent's 16
-    children per pixel)."""
+    ``Scores`` refined with each of ``priors`` (``refined``; ``blend``: the head that ``BLEND``
+    uses, on the CPU), the raw means' ``Scores``, and the network's inference time per
+    megapixel (one parent's 16 children per pixel)."""
     nets, raw = {p: Scores() for p in priors}, Scores()
     seconds, pixels = 0.0, 0
     for f in files:
@@ -139,11 +156,9 @@ def score(net: torch.nn.Module, norm: Normalization, files: list[Path], device: 
         x, t = predict(net, norm, ex, device, inputs)
         seconds += t
         pixels += int(np.prod(ex.mask.shape))
-        m = raw_means(ex)
-        raw.add(m, ex)
-        n = counts(ex)
+        raw.add(raw_means(ex), ex)
         for p in priors:
-            nets[p].add(x if p is None else shrink(x, m, n, p).astype(np.float32), ex)
+            nets[p].add(refined(x, ex, p, blend), ex)
     return nets, raw, seconds / max(pixels, 1) * 1e6
 
 
@@ -163,13 +178,18 @@ def worst_ratio(net: Scores, raw: Scores) -> float:
 
 
 def choose_prior(net: torch.nn.Module, norm: Normalization, files: list[Path],
-                 candidates: list[float], device: str = "cpu", inputs: str = "paper"
-                 ) -> tuple[Prior, dict[str, float]]:
-    """The prior worth (``networks.shrink``) among ``candidates`` and None (no shrinking) whose
-    ``worst_ratio`` over ``files`` (the validation split) is lowest, and every candidate's
-    ratio (key ``"none"`` for None)."""
-    options: tuple[Prior, ...] = (None, *candidates)
-    nets, raw, _ = score(net, norm, files, device, inputs, options)
+                 candidates: list[float], device: str = "cpu", inputs: str = "paper",
+                 blend: torch.nn.Module | None = None) -> tuple[Prior, dict[str, float]]:
+    """The refinement among the prior worths ``candidates`` (``networks.shrink``), ``BLEND``
+    (with a ``blend`` head) and None (the network alone) whose ``worst_ratio`` over ``files``
+    (the validation split) is lowest, and every candidate's ratio (key ``"none"`` for None)."""
+    options: tuple[Prior, ...] = (None, *candidates, *((BLEND,) if blend is not None else ()))
+    nets, raw, _ = score(net, norm, files, device, inputs, options, blend)
     ratios = {p: worst_ratio(nets[p], raw) for p in options}
     best = min(options, key=lambda p: ratios[p])
-    return best, {("none" if p is None else f"{p:g}"): r for p, r in ratios.items()}
+    return best, {prior_name(p): r for p, r in ratios.items()}
+
+
+def prior_name(p: Prior) -> str:
+    """``"none"``, ``"blend"`` or the prior worth, as ``choose_prior``'s ratios are keyed."""
+    return "none" if p is None else p if isinstance(p, str) else f"{p:g}"

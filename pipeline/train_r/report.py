@@ -46,7 +46,8 @@ def build_report(name: str, metrics: dict[str, dict[str, Any]]) -> dict[str, Any
             "networks": {k: {"inference_s_per_megapixel":
                              m["network"].get("inference_s_per_megapixel"),
                              "train_seconds": m["train_seconds"], "steps": m["steps"],
-                             "final_loss": m["final_loss"], "device": m.get("device")}
+                             "final_loss": m["final_loss"], "device": m.get("device"),
+                             "refinement": m.get("refinement", "none")}
                          for k, m in metrics.items()}}
 
 
@@ -74,10 +75,11 @@ def markdown(rep: dict[str, Any]) -> str:
     for r in rep["rows"]:
         cells = [f"{r[k]['irradiance_rmse']:.3g}" if k in r else "-" for k in [RAW, *kinds]]
         lines.append(f"| {r['spb']} | {r['depth']} | " + " | ".join(cells) + " |")
-    lines += ["", "| network | inference (s per megapixel) | training (s) | steps | device |",
-              "|---|---:|---:|---:|---|"]
+    lines += ["", "| network | refinement | inference (s per megapixel) | training (s) | steps "
+              "| device |", "|---|---|---:|---:|---:|---|"]
     for k, n in rep["networks"].items():
-        lines.append(f"| {k} | {n['inference_s_per_megapixel']:.3g} | "
+        lines.append(f"| {k} | {n.get('refinement', 'none')} | "
+                     f"{n['inference_s_per_megapixel']:.3g} | "
                      f"{_seconds(n['train_seconds'])} | {n['steps']} | {n['device']} |")
     return "\n".join(lines) + "\n"
 

@@ -5,17 +5,19 @@ Tasks are named by the network's kind (``image-direction``) for the paper's inpu
 
 A task prepares the groundtruth crops of the train, validation and test splits, trains its
 network in its work folder (``train``; checkpoints survive a kill; the validation loss goes to
-TensorBoard), scores it and the raw sample means on the test split (``evaluate``), and
-publishes::
+TensorBoard), then, if the manifest asks, a blend head on the frozen network (``refine``),
+chooses on the validation split how the network's values are refined (a prior candidate, the
+blend head, or nothing: ``evaluate.choose_prior``), scores it and the raw sample means on the
+test split (``evaluate``), and publishes::
 
     weights.safetensors   the network (``networks.io``: loads without running code), with its
                           kind, configuration, input normalization and ``prior_samples`` (the
-                          shrinking toward the samples chosen on the validation split,
-                          ``networks.shrink``; None: none) in the metadata
+                          shrinking toward the samples, ``networks.shrink``; None: none) in the
+                          metadata, and the blend head (``networks.blend``) if it was chosen
     metrics.json          Fig. 7's errors per (spb, depth) for the network as stored (with its
-                          prior), without the prior, and for the raw means; the validation
-                          ratios of every prior candidate; the inference time per megapixel,
-                          the training time and steps
+                          refinement), without it, and for the raw means; the validation
+                          ratios of every candidate; the inference time per megapixel, the
+                          training time and steps
     tensorboard/          the training scalars
 
 ``finalize`` writes the comparison of every network (``report``). The report's code is not part
@@ -52,8 +54,8 @@ class TrainRStage(Stage):
     depends_on = ("groundtruth",)
     code_modules = ("pipeline.train_r.examples", "pipeline.train_r.prepare",
                     "pipeline.train_r.augment", "pipeline.train_r.loss",
-                    "pipeline.train_r.train", "pipeline.train_r.evaluate",
-                    "pipeline.train_r.stage")
+                    "pipeline.train_r.train", "pipeline.train_r.refine",
+                    "pipeline.train_r.evaluate", "pipeline.train_r.stage")
     code_packages = ("pipeline.networks", "pipeline.runner")
 
     def section(self, manifest: Manifest) -> dict[str, Any]:
@@ -71,9 +73,10 @@ class TrainRStage(Stage):
         if not train or not test:
             raise InputError(f"train_r: the groundtruth has {len(train)} train and {len(test)} "
                              "test crops; groundtruth.splits must give both at least one")
-        if manifest.train_r.prior_samples and not val:
-            raise InputError("train_r.prior_samples: choosing the prior needs validation crops; "
-                             "groundtruth.splits.validation gives none")
+        for field in ("prior_samples", "blend_steps"):
+            if getattr(manifest.train_r, field) and not val:
+                raise InputError(f"train_r.{field}: choosing the refinement needs validation "
+                                 "crops; groundtruth.splits.validation gives none")
         up = {f"{s}/{t}": crops[t] for t, s in splits.items()}
         return [Task(task_name(kind, inputs),
                      {"kind": kind, "inputs": inputs, "train": train, "validation": val,
@@ -84,8 +87,9 @@ class TrainRStage(Stage):
         import torch
 
         from pipeline.networks.io import save_weights
-        from pipeline.train_r.evaluate import choose_prior, score
+        from pipeline.train_r.evaluate import BLEND, choose_prior, prior_name, score
         from pipeline.train_r.prepare import prepare
+        from pipeline.train_r.refine import train_blend
         from pipeline.train_r.train import train_network
 
         cfg, rcfg = ctx.manifest.train_r, ctx.manifest.networks.r
@@ -120,19 +124,32 @@ class TrainRStage(Stage):
                                validation=val_files,
                                progress=ctx.progress, writer_factory=writer)
         net, norm = result.net, result.normalization
+        head, blend_loss = None, None
+        if cfg.blend_steps:
+            (work / "blend").mkdir(parents=True, exist_ok=True)
+            head, blend_loss = train_blend(net, norm, train_files, cfg,
+                                           seed=ctx.seed32("blend", kind), work=work / "blend",
+                                           device=ctx.device, inputs=inputs,
+                                           progress=ctx.progress,
+                                           desc=f"{ctx.task.id} blend")
+            head = head.cpu()  # the scoring runs it on the CPU
         prior, prior_ratios = (choose_prior(net, norm, val_files, cfg.prior_samples,
-                                            ctx.device, inputs)
-                               if cfg.prior_samples else (None, {}))
+                                            ctx.device, inputs, head)
+                               if cfg.prior_samples or head is not None else (None, {}))
+        chosen = head if prior == BLEND else None
         meta = {"kind": kind, "inputs": inputs, "config": rcfg.model_dump(mode="json"),
-                "normalization": norm.to_json(), "steps": result.steps, "prior_samples": prior}
-        save_weights(ctx.out_dir / WEIGHTS, net, meta)  # it copies the weights to the CPU
+                "normalization": norm.to_json(), "steps": result.steps,
+                "prior_samples": None if prior == BLEND else prior}
+        # save_weights copies the weights to the CPU
+        save_weights(ctx.out_dir / WEIGHTS, net, meta, blend=chosen)
         nets, raw, speed = score(net, norm, test_files, ctx.device, inputs,
-                                 (prior,) if prior is None else (prior, None))
+                                 (prior,) if prior is None else (prior, None), chosen)
         atomic_write_json(ctx.out_dir / METRICS, {
             "kind": kind, "inputs": inputs,
             "network": {"errors": nets[prior].table(), "inference_s_per_megapixel": speed},
             "raw": {"errors": raw.table()},
-            "prior_samples": prior, "validation_prior_ratios": prior_ratios,
+            "refinement": prior_name(prior), "prior_samples": meta["prior_samples"],
+            "validation_prior_ratios": prior_ratios, "blend_final_loss": blend_loss,
             "network_without_prior": (None if prior is None
                                       else {"errors": nets[None].table()}),
             "train_seconds": result.seconds, "final_loss": result.final_loss,

@@ -3,6 +3,8 @@ checkpoint to the same weights, and its examples are normalized from the inputs 
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -133,6 +135,43 @@ def test_a_killed_training_resumes_to_the_same_weights(hdr_crops, tmp_path, monk
 
 
 @pytest.mark.slow
+def test_the_blend_head_trains_on_a_frozen_network_and_resumes_to_the_same_weights(
+        hdr_crops, tmp_path, monkeypatch):
+    import pipeline.train_r.refine as refine_mod
+    from pipeline.networks.inputs import INPUTS, Normalization
+    from pipeline.train_r.refine import train_blend
+
+    files = prepare(list(hdr_crops.values()), tmp_path / "prepared")
+    cfg = TrainRConfig(steps=1, batch_size=2, checkpoint_every=10, blend_steps=30,
+                       loss="level-l2", spb_weight_exponent=1.0, dark_stripes=0.5)
+    torch.manual_seed(0)
+    net = train_mod.make_r_network(RCFG, "image-direction", *INPUTS["paper"])
+    norm = Normalization(np.zeros(26, np.float32), np.ones(26, np.float32))
+    before = [p.clone() for p in net.parameters()]
+    whole, loss = train_blend(net, norm, files, cfg, seed=5, work=tmp_path / "a")
+    assert np.isfinite(loss)
+    assert all(torch.equal(a, b) for a, b in zip(before, net.parameters(), strict=True))
+    saves = []
+    real_save = refine_mod.save_checkpoint
+
+    def dies_after_one(work, step, state):
+        real_save(work, step, state)
+        saves.append(step)
+        if len(saves) == 1:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(refine_mod, "save_checkpoint", dies_after_one)
+    with pytest.raises(KeyboardInterrupt):
+        train_blend(net, norm, files, cfg, seed=5, work=tmp_path / "b")
+    monkeypatch.setattr(refine_mod, "save_checkpoint", real_save)
+    again, again_loss = train_blend(net, norm, files, cfg, seed=5, work=tmp_path / "b")
+    assert saves == [10] and again_loss == loss
+    for (ka, a), (kb, b) in zip(whole.state_dict().items(), again.state_dict().items(),
+                                strict=True):
+        assert ka == kb and torch.equal(a, b), ka
+
+
+@pytest.mark.slow
 def test_a_crop_without_valid_pixels_is_left_out(mi, tmp_path):
     scenes = {"sky": background_only(tmp_path / "scene")}
     assert _run(ScenegenStage(), _manifest(scenes), tmp_path / "run").failed == {}
@@ -151,6 +190,7 @@ def test_the_reconstructor_on_linear_statistics_matches_the_training_examples(hd
     from pipeline.groundtruth import G_LAYERS, open_crop
     from pipeline.imaging import LUMINANCE
     from pipeline.networks import make_r_network
+    from pipeline.networks.blend import BlendHead
     from pipeline.networks.inputs import (
         INPUTS,
         Normalization,
@@ -159,7 +199,7 @@ def test_the_reconstructor_on_linear_statistics_matches_the_training_examples(hd
         reference_depth,
         scale_floor,
     )
-    from pipeline.train_r.evaluate import predict
+    from pipeline.train_r.evaluate import BLEND, predict, refined
     from pipeline.train_r.examples import tile_geometry
 
     folder = hdr_crops[1e5]
@@ -173,7 +213,9 @@ def test_the_reconstructor_on_linear_statistics_matches_the_training_examples(hd
     feats, tile = crop.features, np.asarray(crop.group["tile_of_pixel"][:])
     bufs = [crop.buffer(spb, d) for spb, d in crop.buffers()]
     brightest = max(float(np.max(b.mean.astype(np.float64) @ LUMINANCE)) for b in bufs)
-    rec = RadianceReconstructor(net, norm, "extended", scale_floor(brightest))
+    head = BlendHead(8)
+    torch.nn.init.normal_(head.mlp[-1].weight)
+    rec = RadianceReconstructor(net, norm, "extended", scale_floor(brightest), blend=head)
     geo = np.concatenate([geometry(feats, G_LAYERS), np.zeros((2,) + feats["mask"].shape),
                           tile_geometry(crop, reference_depth(feats))], 0)
     n, checked = 0, 0
@@ -190,15 +232,23 @@ def test_the_reconstructor_on_linear_statistics_matches_the_training_examples(hd
                 g = geo.copy()
                 g[24:26] = b.radiance_grad.transpose(2, 0, 1)
                 tiles = crop.to_image(np.where(ok, tile, -1), fill=-1)
+                st = torch.as_tensor(crop.to_image(stats).transpose(2, 3, 0, 1)[None],
+                                     dtype=torch.float32)
                 with torch.no_grad():
-                    y = rec(torch.as_tensor(g[None], dtype=torch.float32),
-                            torch.as_tensor(crop.to_image(stats).transpose(2, 3, 0, 1)[None],
-                                            dtype=torch.float32),
+                    y = rec(torch.as_tensor(g[None], dtype=torch.float32), st,
                             torch.as_tensor(ex.wrap[n:n + 1]), torch.as_tensor(tiles[None]))
+                    z = rec.refine(y * torch.as_tensor(ex.coverage[n:n + 1])[:, :, None], st,
+                                   torch.as_tensor(tiles[None]))
                 want = pred[n] * ex.scale[n][None, None]
                 m = ex.mask[n][None, None]
                 np.testing.assert_allclose(y[0].numpy() * m, want * m, rtol=2e-3,
                                            atol=2e-3 * float(want.max()))
+                # The blend head on live statistics is the one the stage scored (and trained).
+                one = dataclasses.replace(ex, r=ex.r[n:n + 1])
+                want_b = refined(pred[n:n + 1], one, BLEND, head)[0] * ex.scale[n][None, None]
+                assert not np.allclose(want_b * m, want * m, rtol=1e-2)
+                np.testing.assert_allclose(z[0].numpy() * m, want_b * m, rtol=5e-3,
+                                           atol=5e-3 * float(want_b.max()))
                 checked += 1
             n += 1
     assert n == len(ex.wrap) and checked >= 3
@@ -225,7 +275,7 @@ def test_the_stage_chooses_the_prior_on_the_validation_split_and_stores_it(mi, t
 
     from pipeline.errors import InputError
     from pipeline.manifest import parse_manifest
-    from pipeline.networks import load_weights
+    from pipeline.networks import load_blend, load_weights
     from pipeline.train_r import METRICS, WEIGHTS
     from pipeline.train_r.stage import TrainRStage
 
@@ -237,7 +287,8 @@ def test_the_stage_chooses_the_prior_on_the_validation_split_and_stores_it(mi, t
     base["networks"]["r"].update(RCFG.model_dump(mode="json"))
     base["train_r"].update({"networks": ["image-direction"], "steps": 20, "batch_size": 2,
                             "checkpoint_every": 10, "loss": "level-l2",
-                            "spb_weight_exponent": 1.0, "prior_samples": [1.0, 1e6]})
+                            "spb_weight_exponent": 1.0, "prior_samples": [1.0, 1e6],
+                            "blend_steps": 10})
     m = parse_manifest(base)
     root = tmp_path / "run"
     assert _run(ScenegenStage(), m, root).failed == {}
@@ -246,13 +297,17 @@ def test_the_stage_chooses_the_prior_on_the_validation_split_and_stores_it(mi, t
     (folder,) = StageOutputs.load(root, "train_r").tasks.values()
     metrics = json.loads((folder / METRICS).read_text())
     ratios = metrics["validation_prior_ratios"]
-    assert set(ratios) == {"none", "1", "1e+06"} and all(r > 0 for r in ratios.values())
+    assert set(ratios) == {"none", "1", "1e+06", "blend"} and all(r > 0 for r in ratios.values())
     assert abs(ratios["1e+06"] / ratios["none"] - 1) < 1e-3
+    assert ratios[metrics["refinement"]] == min(ratios.values())
+    assert np.isfinite(metrics["blend_final_loss"])
     chosen = metrics["prior_samples"]
-    assert ratios["none" if chosen is None else f"{chosen:g}"] == min(ratios.values())
+    if metrics["refinement"] != "blend":
+        assert metrics["refinement"] == ("none" if chosen is None else f"{chosen:g}")
     _, meta = load_weights(folder / WEIGHTS)
     assert meta["prior_samples"] == chosen
-    if chosen is None:
+    assert (load_blend(folder / WEIGHTS) is not None) == (metrics["refinement"] == "blend")
+    if metrics["refinement"] == "none":
         assert metrics["network_without_prior"] is None
     else:
         assert metrics["network"] != metrics["network_without_prior"]
@@ -261,3 +316,6 @@ def test_the_stage_chooses_the_prior_on_the_validation_split_and_stores_it(mi, t
                                                      if not t.startswith("bright")})
     with pytest.raises(InputError, match="prior_samples"):
         TrainRStage().tasks(m, {"groundtruth": no_validation})
+    base["train_r"]["prior_samples"] = []
+    with pytest.raises(InputError, match="blend_steps"):
+        TrainRStage().tasks(parse_manifest(base), {"groundtruth": no_validation})
