@@ -72,9 +72,9 @@ train_r:
   dark_stripes: 1.0         # a dark stripe in every example (augment.py; 0.5 was worse)
   spb_weight_exponent: 1.0  # each example's loss times its spb over the batch mean (loss.py)
   prior_samples: [1, 2, 4, 8, 16, 32]  # shrink toward the samples, n0 chosen on validation
-  # (16 in the run of docs/train_r.md: the worst ratio over the unseen scenes 1.23, not 2.17)
+  # (16 for the extended inputs in the run of docs/train_r.md)
   blend_steps: 2000         # then a blend head on the frozen network, a candidate beside the
-  # priors on validation (networks.blend; the pilot's settings: width 16, lr 1e-3)
+  # priors on validation (networks.blend; width 16, lr 1e-3): chosen for the paper inputs
   cached_crops: 256         # every train crop stays in memory (half precision, about 3 GB)
   threads: 1
   checkpoint_every: 500
