@@ -10,7 +10,7 @@ WORKERS ?=
 OUT ?=
 RUNARGS := --manifest $(MANIFEST) $(if $(WORKERS),--workers $(WORKERS)) $(if $(OUT),--out $(OUT))
 
-.PHONY: setup llvm smoke run scenes groundtruth train-r eval eval-scene import-scene base-scenes test \
+.PHONY: setup llvm smoke run scenes groundtruth train-r train-q eval eval-scene import-scene base-scenes test \
         test-fast lint bench-tracer bench-groundtruth bench-guided validate clean
 
 setup: $(STAMP) llvm
@@ -45,6 +45,10 @@ groundtruth: setup
 # The R-networks on the groundtruth's train split, compared on its test split (Fig. 7).
 train-r: setup
 	$(PY) -m pipeline train_r $(RUNARGS)
+
+# The Q-network on a trained R-network: pre-training, Algorithm 1, ranking and Fig. 10.
+train-q: setup
+	$(PY) -m pipeline train_q $(RUNARGS)
 
 # The eval stage on a manifest's test scenes (timed: one scene at a time, every core).
 eval: setup

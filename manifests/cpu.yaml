@@ -63,6 +63,15 @@ networks:
     direction_kernel_size: 3
     learning_rate: 1.0e-4
 
+  q:                        # Fig. 8: 2 convs of 50 kernels 3 x 3, then per-pixel FC layers
+    conv_layers: 2
+    conv_kernels: 50
+    conv_kernel_size: 3
+    fc_widths: [64, 32]
+    gamma: 0.5
+    epsilon: 0.01
+    learning_rate: 1.0e-4
+
 train_r:
   networks: [image-direction]
   inputs: [paper, extended]  # one task each, trained side by side on one core each
@@ -79,3 +88,18 @@ train_r:
   threads: 1
   checkpoint_every: 500
   log_every: 50
+
+train_q:                    # on the paper-input network above (docs/train_q.md)
+  r_network: image-direction
+  pretrain_crops: 64        # 4 states x 6 blocks each: about 17 s a crop on 2 cores
+  states_per_crop: 4
+  walk_steps: 24
+  blocks_per_state: 6
+  pretrain_steps: 3000
+  batch_size: 16
+  finetune_episodes: 12     # Algorithm 1: 12 episodes of up to 40 actions
+  replay_size: 2048
+  train_per_action: 4
+  heldout_crops: 16         # ranking and Fig. 10 on the test split (stairs, slit-room)
+  checkpoint_every: 250
+  log_every: 25

@@ -67,6 +67,20 @@ train_r:                    # every network of Fig. 7 on both input sets, tiny, 
   checkpoint_every: 100
   log_every: 20
 
+train_q:                    # both phases, tiny: a minute
+  pretrain_crops: 2
+  states_per_crop: 1
+  walk_steps: 4
+  blocks_per_state: 3
+  pretrain_steps: 60
+  batch_size: 4
+  finetune_episodes: 2
+  replay_size: 64
+  train_per_action: 1
+  heldout_crops: 1
+  checkpoint_every: 20
+  log_every: 10
+
 eval:                       # one tiny test scene, two short budgets, every method
   scenes: [slit-room.v000]
   width: 32

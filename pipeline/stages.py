@@ -11,6 +11,7 @@ IMPLEMENTED: dict[str, str] = {
     "scenegen": "pipeline.scenegen.stage:ScenegenStage",
     "groundtruth": "pipeline.groundtruth.stage:GroundtruthStage",
     "train_r": "pipeline.train_r.stage:TrainRStage",
+    "train_q": "pipeline.train_q.stage:TrainQStage",
     "eval": "pipeline.eval.stage:EvalStage",
 }
 

@@ -526,6 +526,35 @@ class TrainRConfig(Section):
         return v
 
 
+class TrainQConfig(Section):
+    r_network: str = Field("image-direction", description="The train_r task whose R-network "
+                           "gives the rewards (and reconstructs at render time).")
+    pretrain_crops: int = Field(64, ge=1, description="Train crops whose states make the "
+                                "deterministic pre-training set (the first ones by task id).")
+    states_per_crop: int = Field(4, ge=1, description="States per crop: random walks of 0 to "
+                                 "walk_steps random valid actions from the initial state.")
+    walk_steps: int = Field(24, ge=0, description="The longest random walk.")
+    blocks_per_state: int = Field(6, ge=1, description="Leaves per state whose two actions are "
+                                  "evaluated exhaustively (two-step targets; all if fewer).")
+    pretrain_steps: int = Field(4000, ge=0, description="Adam steps of the pre-training.")
+    batch_size: int = Field(16, ge=1, description="Blocks per step (each a tile's maps).")
+    finetune_episodes: int = Field(16, ge=0, description="Episodes of the stochastic "
+                                   "fine-tuning (Algorithm 1), each from a train crop's initial "
+                                   "state to the hierarchy limits.")
+    replay_size: int = Field(2048, ge=1, description="Replay memory of the fine-tuning.")
+    train_per_action: int = Field(4, ge=1, description="Minibatch updates per action taken in "
+                                  "the fine-tuning (Algorithm 1 takes one).")
+    heldout_crops: int = Field(16, ge=1, description="Test crops for the held-out ranking and "
+                               "the Fig. 10 comparison.")
+    stop_fraction: float = Field(2e-4, ge=0, description="Algorithm 2's per-pixel stop: a "
+                                 "pixel gets no more samples once its best action is worth "
+                                 "less than this (relative squared error; paper: 0.02 %).")
+    checkpoint_every: int = Field(200, ge=1, description="Steps between checkpoints.")
+    log_every: int = Field(20, ge=1, description="Steps between TensorBoard scalars.")
+    threads: int | None = Field(None, ge=1, description="torch CPU threads (None: the "
+                                "worker's cores).")
+
+
 class Manifest(Section):
     name: str = Field(
         ...,
@@ -551,6 +580,8 @@ class Manifest(Section):
     )
     train_r: TrainRConfig = Field(default_factory=TrainRConfig, description="Training and "
                                   "comparison of the R-networks.")
+    train_q: TrainQConfig = Field(default_factory=TrainQConfig, description="Training of the "
+                                  "Q-network and the comparison of Fig. 10.")
     eval: EvalConfig = Field(default_factory=EvalConfig, description="Test scenes, budgets "
                              "and methods of the evaluation.")
     _source_dir: Path | None = PrivateAttr(default=None)

@@ -1,0 +1,251 @@
+"""Training the Q-network: deterministic pre-training, then Algorithm 1 (paper sections 5.2 and
+6.1; DESIGN.md section 6).
+
+**Pre-training** regresses both actions' two-step targets ``Q'`` (``examples``) at every valid
+pixel and valid action: the squared error in ``networks.qnet.encode_q`` units, Adam at the
+manifest's learning rate, random minibatches.
+
+**Fine-tuning (Algorithm 1)**: episodes on train crops from the initial state. At each step the
+agent takes the tile's most valuable valid action by the current Q-values (a random valid one
+with probability epsilon), the environment performs it and measures the two-step target of the
+action taken (``Environment.evaluate`` on that action alone), the transition's block features
+and target go into a replay memory, and ``train_per_action`` random minibatches from the memory
+train the network. Only the blocks the action changed are evaluated again (as Algorithm 2 does).
+
+Both phases checkpoint in their own work folder (network, Adam moments, step, the replay memory
+and the generator's state), log scalars to TensorBoard, and resume after a kill.
+"""
+
+from __future__ import annotations
+
+import io
+import pickle
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from pipeline.adaptive.algorithm2 import QModel
+from pipeline.adaptive.qfeatures import block_features
+from pipeline.adaptive.state import RESAMPLE
+from pipeline.manifest.schema import QNetworkConfig, TrainQConfig
+from pipeline.networks.qnet import QNetwork, encode_q
+from pipeline.runner.checkpoint import load_checkpoint, save_checkpoint
+
+
+@dataclass
+class Curve:
+    steps: list[int] = field(default_factory=list)
+    loss: list[float] = field(default_factory=list)
+
+    def add(self, step: int, loss: float) -> None:
+        self.steps.append(int(step))
+        self.loss.append(float(loss))
+
+
+def loss_of(net: QNetwork, x: torch.Tensor, target: torch.Tensor, weight: torch.Tensor
+            ) -> torch.Tensor:
+    """Mean squared error in encoded units over the entries with ``weight`` (B, 2, P) > 0."""
+    y = net(x).flatten(2)  # (B, 2, P)
+    ok = torch.isfinite(target)
+    weight = torch.where(ok, weight, torch.zeros_like(weight))
+    err = (y - encode_q(torch.where(ok, target, torch.zeros_like(target)))) ** 2
+    return (err * weight).sum() / weight.sum().clamp(min=1)
+
+
+def _batch(ex: dict[str, np.ndarray], idx: np.ndarray, device: str
+           ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    x = torch.as_tensor(ex["x"][idx].astype(np.float32), device=device)
+    t = torch.as_tensor(ex["target"][idx], device=device)
+    w = (ex["valid"][idx][:, :, None] & ex["mask"][idx][:, None, :]).astype(np.float32)
+    return x, t, torch.as_tensor(w, device=device)
+
+
+def _state_bytes(obj: dict[str, Any]) -> bytes:
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    return buf.getvalue()
+
+
+def _load_state(b: bytes) -> dict[str, Any]:
+    return torch.load(io.BytesIO(b), weights_only=False)
+
+
+def pretrain(net: QNetwork, ex: dict[str, np.ndarray], qcfg: QNetworkConfig,
+             cfg: TrainQConfig, rng: np.random.Generator, work: Path, device: str = "cpu",
+             writer: Any = None, progress: Callable[..., Any] | None = None) -> Curve:
+    """The deterministic pre-training (module docstring); resumes from ``work``."""
+    work.mkdir(parents=True, exist_ok=True)
+    opt = torch.optim.Adam(net.parameters(), lr=qcfg.learning_rate)
+    curve, step = Curve(), 0
+    ck = load_checkpoint(work)
+    if ck is not None:
+        step, blob = ck
+        s = _load_state(blob)
+        net.load_state_dict(s["net"])
+        opt.load_state_dict(s["opt"])
+        rng.bit_generator.state = s["rng"]
+        curve = s["curve"]
+    n = len(ex["x"])
+    bar = progress(total=cfg.pretrain_steps, desc="pretrain", initial=step) if progress else None
+    net.train()
+    running = []
+    while step < cfg.pretrain_steps:
+        idx = rng.choice(n, size=min(cfg.batch_size, n), replace=False)
+        x, t, w = _batch(ex, idx, device)
+        loss = loss_of(net, x, t, w)
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
+        opt.step()
+        step += 1
+        running.append(float(loss.detach()))
+        if step % cfg.log_every == 0:
+            curve.add(step, float(np.mean(running)))
+            if writer is not None:
+                writer.add_scalar("pretrain/loss", curve.loss[-1], step)
+            running = []
+        if step % cfg.checkpoint_every == 0 or step == cfg.pretrain_steps:
+            save_checkpoint(work, step, _state_bytes(
+                {"net": net.state_dict(), "opt": opt.state_dict(),
+                 "rng": rng.bit_generator.state, "curve": curve}))
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    net.eval()
+    return curve
+
+
+@dataclass
+class Replay:
+    """A bounded replay memory of (block features, action, target, pixel mask)."""
+
+    size: int
+    x: list[np.ndarray] = field(default_factory=list)
+    action: list[int] = field(default_factory=list)
+    target: list[np.ndarray] = field(default_factory=list)
+    mask: list[np.ndarray] = field(default_factory=list)
+    added: int = 0
+
+    def add(self, x: np.ndarray, action: int, target: np.ndarray, mask: np.ndarray) -> None:
+        item = (x.astype(np.float16), int(action), target.astype(np.float32), mask.copy())
+        if len(self.x) < self.size:
+            for lst, v in zip((self.x, self.action, self.target, self.mask), item, strict=True):
+                lst.append(v)
+        else:  # ring buffer
+            i = self.added % self.size
+            self.x[i], self.action[i], self.target[i], self.mask[i] = item
+        self.added += 1
+
+    def batch(self, rng: np.random.Generator, n: int, device: str
+              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        idx = rng.choice(len(self.x), size=min(n, len(self.x)), replace=False)
+        p = self.mask[0].shape[0]
+        x = torch.as_tensor(np.stack([self.x[i] for i in idx]).astype(np.float32),
+                            device=device)
+        t = np.zeros((len(idx), 2, p), np.float32)
+        w = np.zeros((len(idx), 2, p), np.float32)
+        for j, i in enumerate(idx):
+            t[j, self.action[i]] = self.target[i]
+            w[j, self.action[i]] = self.mask[i]
+        return x, torch.as_tensor(t, device=device), torch.as_tensor(w, device=device)
+
+
+def choose(st, q: dict[int, np.ndarray], rng: np.random.Generator, epsilon: float
+           ) -> tuple[int, int] | None:
+    """Epsilon-greedy over the tile's valid (leaf, action) pairs by the tile's Q sums."""
+    cands = []
+    for k, v in q.items():
+        ok = st.valid_actions(k)
+        for a in (0, 1):
+            if ok[a]:
+                cands.append((float(v[st.valid, a].sum()), k, a))
+    if not cands:
+        return None
+    if rng.random() < epsilon:
+        _, k, a = cands[rng.integers(len(cands))]
+    else:
+        _, k, a = max(cands)
+    return k, a
+
+
+def finetune(net: QNetwork, envs: Callable[[int], Any], n_crops: int, qcfg: QNetworkConfig,
+             cfg: TrainQConfig, rng: np.random.Generator, work: Path, device: str = "cpu",
+             writer: Any = None, progress: Callable[..., Any] | None = None
+             ) -> tuple[Curve, dict[str, float]]:
+    """Algorithm 1 (module docstring). ``envs(i)`` gives the environment of train crop i.
+    Returns the loss curve (per action) and counts (actions taken, refine share, seconds)."""
+    work.mkdir(parents=True, exist_ok=True)
+    opt = torch.optim.Adam(net.parameters(), lr=qcfg.learning_rate)
+    replay = Replay(cfg.replay_size)
+    curve, episode, taken, refines, t_spent = Curve(), 0, 0, 0, 0.0
+    ck = load_checkpoint(work)
+    if ck is not None:
+        episode, blob = ck
+        s = _load_state(blob)
+        net.load_state_dict(s["net"])
+        opt.load_state_dict(s["opt"])
+        rng.bit_generator.state = s["rng"]
+        replay = pickle.loads(s["replay"])
+        curve, taken, refines, t_spent = s["curve"], s["taken"], s["refines"], s["seconds"]
+    bar = (progress(total=cfg.finetune_episodes, desc="finetune", initial=episode, unit="ep")
+           if progress else None)
+    while episode < cfg.finetune_episodes:
+        t0 = time.perf_counter()
+        env = envs(int(rng.integers(n_crops)))
+        tiles = [t for t in range(env.tiles.tiles) if env.tiles.valid[t].any()]
+        if tiles:
+            st = env.initial([tiles[int(rng.integers(len(tiles)))]])[0]
+            qm = QModel(net.eval(), env.rmodel.rec.norm, device)
+            q = dict(zip(st.leaf_keys().tolist(),
+                         qm.values(env.tiles, [(st, int(k)) for k in st.leaf_keys()]),
+                         strict=True))
+            while st.actions < env.limits.max_actions:
+                pick = choose(st, q, rng, qcfg.epsilon)
+                if pick is None:
+                    break
+                key, a = pick
+                ev = env.evaluate([(st, key)], actions=(a,))[0]
+                x = block_features(env.tiles, [(st, key)], qm.norm).numpy()[0]
+                replay.add(x, a, ev.target[:, a] / ev.area, st.valid)
+                st = ev.successors[a]
+                taken += 1
+                refines += int(a != RESAMPLE)
+                net.train()
+                for _ in range(cfg.train_per_action):
+                    xb, tb, wb = replay.batch(rng, cfg.batch_size, device)
+                    loss = loss_of(net, xb, tb, wb)
+                    opt.zero_grad()
+                    loss.backward()
+                    torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
+                    opt.step()
+                net.eval()
+                curve.add(taken, float(loss.detach()))
+                if writer is not None and taken % cfg.log_every == 0:
+                    writer.add_scalar("finetune/loss", float(loss.detach()), taken)
+                if a == RESAMPLE:
+                    changed = [key]
+                else:
+                    del q[key]
+                    changed = [int(k) for k in st.leaf_keys().tolist() if k not in q]
+                for k, v in zip(changed, qm.values(env.tiles, [(st, k) for k in changed]),
+                                strict=True):
+                    q[k] = v
+        episode += 1
+        t_spent += time.perf_counter() - t0
+        save_checkpoint(work, episode, _state_bytes(
+            {"net": net.state_dict(), "opt": opt.state_dict(), "rng": rng.bit_generator.state,
+             "replay": pickle.dumps(replay), "curve": curve, "taken": taken,
+             "refines": refines, "seconds": t_spent}))
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    net.eval()
+    return curve, {"actions": taken, "refine_share": refines / max(taken, 1),
+                   "seconds": t_spent, "episodes": episode}
