@@ -67,3 +67,51 @@ def _one_torch_thread(request):
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="session")
+def tiny_groundtruth(mi, tmp_path_factory):
+    """A real groundtruth run on a small room (2 variants, one 12 x 12 crop each, 6 x 6 tiles,
+    GT at depth 2): (manifest, run folder, crop folders in task order)."""
+    from pipeline.groundtruth.stage import GroundtruthStage
+    from pipeline.manifest import parse_manifest
+    from pipeline.runner import SerialExecutor, StageOutputs, run_stage
+    from pipeline.scenegen.stage import ScenegenStage
+    from tests.scenes.factory import small_room
+
+    d = tmp_path_factory.mktemp("tiny-gt")
+    scene = small_room(d / "room", size=24)
+    m = parse_manifest({
+        "name": "tiny", "seed": 5, "render": {"max_depth": 4},
+        "hierarchy": {"tile_size": 6, "max_depth": 2, "max_samples_per_block": 4,
+                      "max_actions": 6},
+        "scenegen": {"image_width": 24, "image_height": 24, "preview_spp": 4,
+                     "scenes": [{"base": str(scene), "name": "room", "variants": 2}]},
+        "groundtruth": {"crop_size": 12, "crops_per_variant": 1, "feature_spp": 2,
+                        "gt_resolution": 16, "gt_samples_per_cell": 4,
+                        "samples_per_block": [1, 2], "block_depths": [1, 2],
+                        "parents_per_tile": 2}})
+    out = d / "run"
+    for stage in (ScenegenStage(), GroundtruthStage()):
+        rep = run_stage(stage, m, out, SerialExecutor(), progress=False)
+        assert not rep.failed, rep.failed
+    crops = [v for _, v in sorted(StageOutputs.load(out, "groundtruth").tasks.items())]
+    return m, out, crops
+
+
+@pytest.fixture(scope="session")
+def untrained_rmodel():
+    """A real (untrained, seeded) image-direction R-network as the adaptive sampler loads one."""
+    import numpy as np
+    import torch
+
+    from pipeline.adaptive.reconstruct import RModel
+    from pipeline.networks import Normalization, RadianceReconstructor, make_r_network
+    from pipeline.networks.inputs import INPUTS
+    from tests.networks.helpers import TINY
+
+    torch.manual_seed(0)
+    g, r = INPUTS["paper"]
+    net = make_r_network(TINY, "image-direction", g, r).eval()
+    norm = Normalization(np.zeros(g, np.float32), np.ones(g, np.float32))
+    return RModel(RadianceReconstructor(net, norm, "paper"), None, {"inputs": "paper"})

@@ -79,7 +79,29 @@ def test_run_smoke_says_which_stages_ran(repo_root, tmp_path):
     assert b.returncode == 2 and "--prior-samples" in b.stderr
     b = _cli(repo_root, *args, "--prior-samples", "blend")  # smoke trains no blend head
     assert b.returncode == 2 and "no blend head" in b.stderr
-    for stage in ("scenegen", "groundtruth", "train_r", "eval"):
+    # train_q: both phases ran; the ranking and Fig. 10 are in its metrics.
+    q_index = json.loads((root / "train_q" / "index.json").read_text())["tasks"]
+    q_folder = root / "train_q" / q_index["q"]
+    qm = json.loads((q_folder / "metrics.json").read_text())
+    assert len(qm["pretrain"]["loss"]) == 6 and qm["finetune"]["episodes"] == 2
+    assert qm["finetune"]["actions"] > 0
+    assert {"pick_accuracy", "always_refine", "spearman_mean"} <= set(qm["ranking"])
+    parts = qm["fig10"]["partitions"]
+    assert set(parts) == {"adaptive", "uniform-d1", "uniform-d2", "uniform-d3", "greedy"}
+    assert (q_folder / "q.safetensors").is_file() and (q_folder / "report.md").is_file()
+    # bench adaptive: Fig. 10 on a scene file with the trained Q-network.
+    b = _cli(repo_root, "bench", "adaptive", "--checkpoint", str(q_folder), "--scene",
+             str(root / "scenegen" / scenes["slit-room.base"] / "scene.xml"), "--width", "16",
+             "--crops", "1", "--out", str(tmp_path / "adaptive"), "--json")
+    assert b.returncode == 0, b.stderr
+    ad = json.loads(b.stdout)
+    assert set(ad["partitions"]) == set(parts) and ad["valid_pixels"] > 0
+    assert ad["ratio"]["field_error"] > 0 and ad["seconds_per_megapixel"]["trace"] > 0
+    assert (tmp_path / "adaptive" / "partitions.npz").is_file()
+    b = _cli(repo_root, "bench", "adaptive", "--checkpoint", str(root / "train_r"),
+             "--scene", str(root / "scenegen" / scenes["slit-room.base"] / "scene.xml"))
+    assert b.returncode == 2 and "q.safetensors" in b.stderr
+    for stage in ("scenegen", "groundtruth", "train_r", "train_q", "eval"):
         index = json.loads((root / stage / "index.json").read_text())
         assert index["tasks"]
         for tid, folder in index["tasks"].items():

@@ -74,6 +74,8 @@ class AdaptiveResult:
     trace_seconds: float
     q_seconds: float
     steps: int
+    r_seconds: float = 0.0
+    """The R-network's reconstruction of the final hierarchies, when the caller measured it."""
     values: list[dict[int, np.ndarray]] = field(repr=False, default_factory=list)
     """Per tile: leaf key -> (P, 2) the last Q-values."""
 
@@ -165,4 +167,5 @@ def adaptive_sampling(source: SampleSource, qmodel: QModel, limits: Limits,
         for st, k in changed:
             i = index[id(st)]
             _push(heaps[i], st, qs[i], k)
-    return AdaptiveResult(states, source.seconds - t_trace0, qmodel.seconds - t_q0, steps, qs)
+    return AdaptiveResult(states, source.seconds - t_trace0, qmodel.seconds - t_q0, steps,
+                          values=qs)

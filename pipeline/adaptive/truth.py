@@ -106,8 +106,16 @@ def tile_truth(crop, crop_index: np.ndarray) -> TileTruth:
     gt = crop.gt(slice(None)).astype(np.float64) @ LUMINANCE  # (V, G, G)
     se = crop.gt_stderr(slice(None))
     se = np.zeros_like(gt) if se is None else se.astype(np.float64)
-    g = np.where(ok[:, None, None], gt[idx], 0.0)
-    s2 = np.where(ok[:, None, None], se[idx] ** 2, 0.0)
+    return truth_from_cells(np.where(ok[:, None, None], gt[idx], 0.0),
+                            np.where(ok[:, None, None], se[idx], 0.0), ok)
+
+
+def truth_from_cells(cells: np.ndarray, stderr: np.ndarray, valid: np.ndarray) -> TileTruth:
+    """The truth of P pixels from their GT cells' luminance (P, G, G), its standard error and
+    the valid pixels (P,)."""
+    ok = np.asarray(valid, bool)
+    g = np.where(ok[:, None, None], np.asarray(cells, np.float64), 0.0)
+    s2 = np.where(ok[:, None, None], np.asarray(stderr, np.float64) ** 2, 0.0)
     res = g.shape[1]
     depth = int(round(np.log(res) / np.log(4)))
     if 1 << (2 * depth) != res:

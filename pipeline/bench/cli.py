@@ -145,6 +145,19 @@ def _bench_reconstruct(args: argparse.Namespace) -> int:
     return _report(args, r, f"{r['scene']}: {line}; worst ratio {r['ratio']:.3f}")
 
 
+def _bench_adaptive(args: argparse.Namespace) -> int:
+    from pipeline.bench.adaptive import bench_adaptive
+
+    r = bench_adaptive(args.checkpoint, args.scene, args.out, width=args.width,
+                       crops=args.crops, device=args.device)
+    rows = r["partitions"]
+    line = "; ".join(f"{n}: field {v['field_error']:.3g}, M2 {v['second_moment']:.3g}"
+                     for n, v in rows.items())
+    return _report(args, r, f"{r['scene']}: {line}; ratio field {r['ratio']['field_error']:.3f}"
+                            f", M2 {r['ratio']['second_moment']:.3f}; Algorithm 2 "
+                            f"{r['seconds_per_megapixel']['total']:.0f} s/MP")
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", required=True, help="Mitsuba 3 XML file or 'cornell-box'")
     p.add_argument("--max-depth", type=int, default=8, help="path depth for both (default 8)")
@@ -281,3 +294,20 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
                     "puts less of its own noise into both scores")
     rc.add_argument("--json", action="store_true", help="print the result as JSON")
     rc.set_defaults(bench_func=_bench_reconstruct)
+    ad = bsub.add_parser(
+        "adaptive", help="Fig. 10: Algorithm 2 against uniform and greedy partitions",
+        description="Traces GT fields of a few crops of --scene under the checkpoint's dataset "
+                    "settings, runs Algorithm 2 with the checkpoint's Q-network and compares "
+                    "its partition with uniform depth-1..D and greedy partitions at the same "
+                    "samples, all reconstructed by the R-network it was trained on: field "
+                    "error and guiding second moment, 'ratio' adaptive over the best other, "
+                    "and the time of Algorithm 2 per megapixel (tracing, Q, R).")
+    ad.add_argument("--checkpoint", required=True, help="a train_q task folder")
+    ad.add_argument("--scene", required=True, help="Mitsuba 3 XML, legacy 0.6 XML or USD")
+    ad.add_argument("--width", type=int, default=64, help="film width (default 64)")
+    ad.add_argument("--crops", type=int, default=3, help="crops traced (default 3)")
+    ad.add_argument("--out", default="runs/bench-adaptive", help="work folder (default "
+                    "%(default)s)")
+    ad.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    ad.add_argument("--json", action="store_true", help="print the result as JSON")
+    ad.set_defaults(bench_func=_bench_adaptive)

@@ -90,7 +90,9 @@ def compare_partitions(env, qmodel: QModel, stop_fraction: float, initial_depth:
     res = adaptive_sampling(env.source, qmodel, env.limits, initial_depth, stop_fraction, tiles)
     budgets = mean_samples(res.states)
     truths = [env.truth[t] for t in tiles]
+    r0 = env.rmodel.seconds
     out = {"adaptive": score("adaptive", env.rmodel, env.source, res.states, truths, alpha_max)}
+    res.r_seconds = env.rmodel.seconds - r0
     for d in range(1, env.limits.max_depth + 1):
         sts = uniform(env.source, env.limits, d, budgets, tiles)
         out[f"uniform-d{d}"] = score(f"uniform-d{d}", env.rmodel, env.source, sts, truths,
