@@ -14,8 +14,9 @@ irradiance, in the Q-network's units (relative squared error, so the level is 1)
 Heap entries are lazy: a popped entry whose block is no longer a leaf, or whose value has fallen
 since it was pushed (pixels stopped), is dropped or pushed back with its current value.
 
-``adaptive_sampling`` returns the final states and the time spent, split into tracing and the
-Q-network; ``reconstruct.leaf_values`` then gives the R-network's reconstruction.
+``adaptive_sampling`` returns the final states (hierarchies and samples), the samples drawn per
+pixel, and, given the R-network, its reconstruction of every leaf per pixel, with the time spent
+split into tracing, the Q-network and the R-network.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import numpy as np
 import torch
 
 from pipeline.adaptive.qfeatures import block_features
+from pipeline.adaptive.reconstruct import RModel, leaf_values
 from pipeline.adaptive.source import SampleSource
 from pipeline.adaptive.state import Limits, TileState, initial_states, perform
 from pipeline.directions import blocks as B
@@ -75,9 +77,16 @@ class AdaptiveResult:
     q_seconds: float
     steps: int
     r_seconds: float = 0.0
-    """The R-network's reconstruction of the final hierarchies, when the caller measured it."""
+    """Time of the R-network's reconstruction of the final hierarchies (with ``rmodel``)."""
+    reconstruction: list[np.ndarray] | None = field(repr=False, default=None)
+    """Per tile: (P, L, 3) the R-network's leaf values, canonical leaf order (with ``rmodel``)."""
     values: list[dict[int, np.ndarray]] = field(repr=False, default_factory=list)
     """Per tile: leaf key -> (P, 2) the last Q-values."""
+
+    @property
+    def samples(self) -> np.ndarray:
+        """(T, P) every sample drawn at each pixel."""
+        return np.stack([st.samples for st in self.states])
 
 
 def _push(heap: list, st: TileState, q: dict[int, np.ndarray], key: int) -> None:
@@ -102,8 +111,10 @@ def _pixel_stop(st: TileState, q: dict[int, np.ndarray], fraction: float) -> Non
 def adaptive_sampling(source: SampleSource, qmodel: QModel, limits: Limits,
                       initial_depth: int = 1, stop_fraction: float = STOP_FRACTION,
                       tiles: Sequence[int] | None = None,
-                      states: list[TileState] | None = None) -> AdaptiveResult:
-    """Algorithm 2 on the tiles ``tiles`` of ``source`` (default all), or from ``states``."""
+                      states: list[TileState] | None = None,
+                      rmodel: RModel | None = None) -> AdaptiveResult:
+    """Algorithm 2 on the tiles ``tiles`` of ``source`` (default all), or from ``states``;
+    with ``rmodel``, the final hierarchies are reconstructed too (``reconstruct.leaf_values``)."""
     t_trace0, t_q0 = source.seconds, qmodel.seconds
     ti = source.tiles
     if states is None:
@@ -167,5 +178,10 @@ def adaptive_sampling(source: SampleSource, qmodel: QModel, limits: Limits,
         for st, k in changed:
             i = index[id(st)]
             _push(heaps[i], st, qs[i], k)
+    rec, r_seconds = None, 0.0
+    if rmodel is not None:
+        r0 = rmodel.seconds
+        rec = leaf_values(rmodel, ti, states)
+        r_seconds = rmodel.seconds - r0
     return AdaptiveResult(states, source.seconds - t_trace0, qmodel.seconds - t_q0, steps,
-                          values=qs)
+                          r_seconds, rec, values=qs)

@@ -118,8 +118,10 @@ def greedy(source: SampleSource, limits: Limits, budgets: np.ndarray, tiles: Seq
 
 
 def score(name: str, model: RModel, source: SampleSource, states: Sequence[TileState],
-          truths: Sequence[TileTruth], alpha_max: float = 0.8) -> PartitionScore:
-    values = leaf_values(model, source.tiles, states)
+          truths: Sequence[TileTruth], alpha_max: float = 0.8,
+          values: Sequence[np.ndarray] | None = None) -> PartitionScore:
+    """Both measures per pixel of ``states`` (``values``: their leaf values, if known)."""
+    values = leaf_values(model, source.tiles, states) if values is None else values
     t, p = len(states), source.tiles.pixels
     fe = np.full((t, p), np.nan)
     m2 = np.full((t, p), np.nan)

@@ -87,12 +87,12 @@ def compare_partitions(env, qmodel: QModel, stop_fraction: float, initial_depth:
                        alpha_max: float = 0.8) -> tuple[dict[str, PartitionScore], Any]:
     """Fig. 10 on one environment's tiles: the partitions' scores and Algorithm 2's result."""
     tiles = [t for t in range(env.tiles.tiles) if env.tiles.valid[t].any()]
-    res = adaptive_sampling(env.source, qmodel, env.limits, initial_depth, stop_fraction, tiles)
+    res = adaptive_sampling(env.source, qmodel, env.limits, initial_depth, stop_fraction, tiles,
+                            rmodel=env.rmodel)
     budgets = mean_samples(res.states)
     truths = [env.truth[t] for t in tiles]
-    r0 = env.rmodel.seconds
-    out = {"adaptive": score("adaptive", env.rmodel, env.source, res.states, truths, alpha_max)}
-    res.r_seconds = env.rmodel.seconds - r0
+    out = {"adaptive": score("adaptive", env.rmodel, env.source, res.states, truths, alpha_max,
+                             res.reconstruction)}
     for d in range(1, env.limits.max_depth + 1):
         sts = uniform(env.source, env.limits, d, budgets, tiles)
         out[f"uniform-d{d}"] = score(f"uniform-d{d}", env.rmodel, env.source, sts, truths,

@@ -97,11 +97,16 @@ def test_stopped_pixels_get_no_new_samples(source_factory):
     assert np.all(st.samples[ok] == 16 + 3 * 16)
 
 
-def test_with_a_q_network(source_factory):
-    """A real (untrained) Q-network drives it through the same code path."""
+def test_with_a_q_network(source_factory, untrained_rmodel):
+    """A real (untrained) Q-network drives it through the same code path; with the R-network
+    it returns every leaf's reconstruction and the samples drawn."""
     torch.manual_seed(0)
     net = QNetwork(QNetworkConfig(conv_layers=1, conv_kernels=4, fc_widths=[4]), 36).eval()
     q = QModel(net, Normalization(np.zeros(26, np.float32), np.ones(26, np.float32)))
-    res = adaptive_sampling(source_factory(4), q, Limits(2, 4, 4), tiles=[0, 1])
+    res = adaptive_sampling(source_factory(4), q, Limits(2, 4, 4), tiles=[0, 1],
+                            rmodel=untrained_rmodel)
     assert q.seconds > 0 and all(st.actions <= 4 for st in res.states)
+    assert res.r_seconds > 0 and res.samples.shape == (2, 36)
+    for st, rec in zip(res.states, res.reconstruction, strict=True):
+        assert rec.shape == (36, st.hierarchy.n_leaves, 3) and np.all(np.isfinite(rec))
     assert set(res.values[0]) == set(res.states[0].leaf_keys().tolist())
