@@ -26,8 +26,10 @@ from torch import nn
 from pipeline.manifest.schema import QNetworkConfig
 from pipeline.networks.layers import xavier_init
 
-Q_UNIT = 1e-3
-"""The scale of ``encode_q``: Q' values around it and below are regressed almost linearly."""
+Q_UNIT = 0.1
+"""The scale of ``encode_q``: Q' values around it and below are regressed almost linearly. Per
+pixel, ``Q'`` near 0 is mostly noise whose sign flips (a depth-3 block's reward is a few 1e-3
+of a relative squared error); a smaller unit made those flips the loss's largest terms."""
 META_KEY = "irfield"
 
 

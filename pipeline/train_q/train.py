@@ -2,8 +2,9 @@
 6.1; DESIGN.md section 6).
 
 **Pre-training** regresses both actions' two-step targets ``Q'`` (``examples``) at every valid
-pixel and valid action: the squared error in ``networks.qnet.encode_q`` units, Adam at the
-manifest's learning rate, random minibatches.
+pixel and valid action: the squared error in ``networks.qnet.encode_q`` units, per pixel and
+for each block's mean over its pixels (``loss_of``), Adam at the manifest's learning rate,
+random minibatches.
 
 **Fine-tuning (Algorithm 1)**: episodes on train crops from the initial state. At each step the
 agent takes the tile's most valuable valid action by the current Q-values (a random valid one
@@ -33,7 +34,7 @@ from pipeline.adaptive.algorithm2 import QModel
 from pipeline.adaptive.qfeatures import block_features
 from pipeline.adaptive.state import RESAMPLE
 from pipeline.manifest.schema import QNetworkConfig, TrainQConfig
-from pipeline.networks.qnet import QNetwork, encode_q
+from pipeline.networks.qnet import QNetwork, decode_q, encode_q
 from pipeline.runner.checkpoint import load_checkpoint, save_checkpoint
 
 
@@ -47,14 +48,29 @@ class Curve:
         self.loss.append(float(loss))
 
 
+TILE_WEIGHT = 1.0
+"""Weight of the tile term of ``loss_of``."""
+
+
 def loss_of(net: QNetwork, x: torch.Tensor, target: torch.Tensor, weight: torch.Tensor
             ) -> torch.Tensor:
-    """Mean squared error in encoded units over the entries with ``weight`` (B, 2, P) > 0."""
+    """Squared error in encoded units over the entries with ``weight`` (B, 2, P) > 0, per
+    pixel, plus ``TILE_WEIGHT`` times the same for each block's mean over its pixels (decoded,
+    averaged, encoded again): Algorithm 2 ranks the tile's sums, which per-pixel noise in the
+    targets hides from a per-pixel loss alone."""
     y = net(x).flatten(2)  # (B, 2, P)
     ok = torch.isfinite(target)
     weight = torch.where(ok, weight, torch.zeros_like(weight))
-    err = (y - encode_q(torch.where(ok, target, torch.zeros_like(target)))) ** 2
-    return (err * weight).sum() / weight.sum().clamp(min=1)
+    t = torch.where(ok, target, torch.zeros_like(target))
+    pixel = ((y - encode_q(t)) ** 2 * weight).sum() / weight.sum().clamp(min=1)
+    n = weight.sum(2)
+    has = n > 0
+    if not has.any():
+        return pixel
+    mean_y = (decode_q(y) * weight).sum(2) / n.clamp(min=1)
+    mean_t = (t * weight).sum(2) / n.clamp(min=1)
+    tile = ((encode_q(mean_y) - encode_q(mean_t)) ** 2)[has].mean()
+    return pixel + TILE_WEIGHT * tile
 
 
 def _batch(ex: dict[str, np.ndarray], idx: np.ndarray, device: str
