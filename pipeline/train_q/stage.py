@@ -14,6 +14,7 @@ It publishes::
 
     q.safetensors     the Q-network (``networks.qnet``) with the R-network it was trained on,
                       the G normalization, the limits and the stop fraction in its metadata
+    q-pretrained.safetensors  the network after the pre-training alone
     metrics.json      learning curves, ranking scores, the GT-noise check of the rewards,
                       Fig. 10's table, times
     report.md         the same as tables, with learning_curves.png and partitions.png
@@ -140,12 +141,14 @@ class TrainQStage(Stage):
         pre_curve = pretrain(net, train_ex, qcfg, cfg, ctx.rng("pretrain"), work / "pretrain",
                              ctx.device, tb, ctx.progress)
         t_pre = time.perf_counter() - t0
+        save_q(ctx.out_dir / "q-pretrained.safetensors", net, {"phase": "pretrained"})
+        net.to(ctx.device)
         rank_pre = ranking(predict(net, test_ex, ctx.device), test_ex)
         rank_pre_train = ranking(predict(net, train_ex, ctx.device), train_ex)
         train_ids = ctx.task.inputs["train"]
         ft_curve, ft = finetune(net, lambda i: env_of(up[f"train/{train_ids[i]}"]),
                                 len(train_ids), qcfg, cfg, ctx.rng("finetune"),
-                                work / "finetune", ctx.device, tb, ctx.progress)
+                                work / "finetune", ctx.device, tb, ctx.progress, train_ex)
         rank_ft = ranking(predict(net, test_ex, ctx.device), test_ex)
         tb.close()
 

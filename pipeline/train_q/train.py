@@ -8,10 +8,14 @@ random minibatches.
 
 **Fine-tuning (Algorithm 1)**: episodes on train crops from the initial state. At each step the
 agent takes the tile's most valuable valid action by the current Q-values (a random valid one
-with probability epsilon), the environment performs it and measures the two-step target of the
-action taken (``Environment.evaluate`` on that action alone), the transition's block features
-and target go into a replay memory, and ``train_per_action`` random minibatches from the memory
-train the network. Only the blocks the action changed are evaluated again (as Algorithm 2 does).
+with probability epsilon), the environment performs it and measures the two-step targets of
+both actions on that block (``Environment.evaluate``), the block's features and targets go into
+a replay memory (filled with the pre-training's examples at the start), and
+``train_per_action`` random minibatches from the memory train the network. Only the blocks the
+action changed are evaluated again (as Algorithm 2 does). Storing the taken action's target
+alone collapsed the first cpu run: its policy resampled, the memory filled with resample
+targets, and after 480 actions the network refined 3.5 % of the time and ranked the held-out
+actions no better than chance (docs/train_q.md).
 
 Both phases checkpoint in their own work folder (network, Adam moments, step, the replay memory
 and the generator's state), log scalars to TensorBoard, and resume after a kill.
@@ -139,37 +143,33 @@ def pretrain(net: QNetwork, ex: dict[str, np.ndarray], qcfg: QNetworkConfig,
 
 @dataclass
 class Replay:
-    """A bounded replay memory of (block features, action, target, pixel mask)."""
+    """A bounded replay memory of (block features, targets of both actions, entry weights)."""
 
     size: int
     x: list[np.ndarray] = field(default_factory=list)
-    action: list[int] = field(default_factory=list)
     target: list[np.ndarray] = field(default_factory=list)
-    mask: list[np.ndarray] = field(default_factory=list)
+    weight: list[np.ndarray] = field(default_factory=list)
     added: int = 0
 
-    def add(self, x: np.ndarray, action: int, target: np.ndarray, mask: np.ndarray) -> None:
-        item = (x.astype(np.float16), int(action), target.astype(np.float32), mask.copy())
+    def add(self, x: np.ndarray, target: np.ndarray, weight: np.ndarray) -> None:
+        """``target`` and ``weight`` (2, P): both actions' Q' and which entries count."""
+        item = (x.astype(np.float16), target.astype(np.float32), weight.astype(np.float32))
         if len(self.x) < self.size:
-            for lst, v in zip((self.x, self.action, self.target, self.mask), item, strict=True):
+            for lst, v in zip((self.x, self.target, self.weight), item, strict=True):
                 lst.append(v)
-        else:  # ring buffer
+        else:  # ring buffer: the oldest goes first
             i = self.added % self.size
-            self.x[i], self.action[i], self.target[i], self.mask[i] = item
+            self.x[i], self.target[i], self.weight[i] = item
         self.added += 1
 
     def batch(self, rng: np.random.Generator, n: int, device: str
               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         idx = rng.choice(len(self.x), size=min(n, len(self.x)), replace=False)
-        p = self.mask[0].shape[0]
         x = torch.as_tensor(np.stack([self.x[i] for i in idx]).astype(np.float32),
                             device=device)
-        t = np.zeros((len(idx), 2, p), np.float32)
-        w = np.zeros((len(idx), 2, p), np.float32)
-        for j, i in enumerate(idx):
-            t[j, self.action[i]] = self.target[i]
-            w[j, self.action[i]] = self.mask[i]
-        return x, torch.as_tensor(t, device=device), torch.as_tensor(w, device=device)
+        t = torch.as_tensor(np.stack([self.target[i] for i in idx]), device=device)
+        w = torch.as_tensor(np.stack([self.weight[i] for i in idx]), device=device)
+        return x, t, w
 
 
 def choose(st, q: dict[int, np.ndarray], rng: np.random.Generator, epsilon: float
@@ -192,13 +192,20 @@ def choose(st, q: dict[int, np.ndarray], rng: np.random.Generator, epsilon: floa
 
 def finetune(net: QNetwork, envs: Callable[[int], Any], n_crops: int, qcfg: QNetworkConfig,
              cfg: TrainQConfig, rng: np.random.Generator, work: Path, device: str = "cpu",
-             writer: Any = None, progress: Callable[..., Any] | None = None
+             writer: Any = None, progress: Callable[..., Any] | None = None,
+             seed_examples: dict[str, np.ndarray] | None = None
              ) -> tuple[Curve, dict[str, float]]:
-    """Algorithm 1 (module docstring). ``envs(i)`` gives the environment of train crop i.
+    """Algorithm 1 (module docstring). ``envs(i)`` gives the environment of train crop i;
+    ``seed_examples`` (the pre-training's) fill the replay memory at the start.
     Returns the loss curve (per action) and counts (actions taken, refine share, seconds)."""
     work.mkdir(parents=True, exist_ok=True)
     opt = torch.optim.Adam(net.parameters(), lr=qcfg.learning_rate)
     replay = Replay(cfg.replay_size)
+    if seed_examples is not None:
+        n = len(seed_examples["x"])
+        for i in rng.choice(n, size=min(n, cfg.replay_size), replace=False):
+            w = seed_examples["valid"][i][:, None] & seed_examples["mask"][i][None, :]
+            replay.add(seed_examples["x"][i], seed_examples["target"][i], w)
     curve, episode, taken, refines, t_spent = Curve(), 0, 0, 0, 0.0
     ck = load_checkpoint(work)
     if ck is not None:
@@ -226,9 +233,12 @@ def finetune(net: QNetwork, envs: Callable[[int], Any], n_crops: int, qcfg: QNet
                 if pick is None:
                     break
                 key, a = pick
-                ev = env.evaluate([(st, key)], actions=(a,))[0]
+                # Both actions on the chosen block: the replay then never holds one action only
+                # (a policy that resamples would otherwise teach the network resample targets
+                # alone, and it forgets refine).
+                ev = env.evaluate([(st, key)])[0]
                 x = block_features(env.tiles, [(st, key)], qm.norm).numpy()[0]
-                replay.add(x, a, ev.target[:, a] / ev.area, st.valid)
+                replay.add(x, ev.target.T / ev.area, ev.valid[:, None] & st.valid[None, :])
                 st = ev.successors[a]
                 taken += 1
                 refines += int(a != RESAMPLE)
