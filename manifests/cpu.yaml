@@ -91,15 +91,15 @@ train_r:
 
 train_q:                    # on the paper-input network above (docs/train_q.md)
   r_network: image-direction
-  pretrain_crops: 64        # 4 states x 6 blocks each: about 17 s a crop on 2 cores
+  pretrain_crops: 40        # 4 states x 6 blocks each: about 20 s a crop on 2 cores
   states_per_crop: 4
   walk_steps: 24
   blocks_per_state: 6
   pretrain_steps: 3000
   batch_size: 16
-  finetune_episodes: 12     # Algorithm 1: 12 episodes of up to 40 actions
+  finetune_episodes: 8      # Algorithm 1: 8 episodes of up to 40 actions
   replay_size: 2048
   train_per_action: 4
-  heldout_crops: 16         # ranking and Fig. 10 on the test split (stairs, slit-room)
+  heldout_crops: 10         # ranking and Fig. 10 on the test split (stairs, slit-room)
   checkpoint_every: 250
   log_every: 25
