@@ -39,7 +39,10 @@ def _r_checkpoint(q_folder: Path, r_network: str) -> Path:
 
 
 def bench_adaptive(checkpoint: str | Path, scene: str | Path, out: str | Path, *,
-                   width: int = 64, crops: int = 3, device: str = "cpu") -> dict[str, Any]:
+                   width: int = 64, crops: int = 3, device: str = "cpu",
+                   weights: str = "final") -> dict[str, Any]:
+    """The scores of the module docstring; ``weights``: the checkpoint's ``final`` network or
+    its ``pretrained`` one (before Algorithm 1)."""
     import torch
 
     from pipeline.adaptive.algorithm2 import QModel
@@ -53,7 +56,7 @@ def bench_adaptive(checkpoint: str | Path, scene: str | Path, out: str | Path, *
     from pipeline.runner import SerialExecutor, StageOutputs, run_stage
     from pipeline.scenegen.stage import ScenegenStage
     from pipeline.storage import atomic_write_bytes
-    from pipeline.train_q import Q_WEIGHTS
+    from pipeline.train_q import PRETRAINED, Q_WEIGHTS
     from pipeline.train_q.environment import Environment
     from pipeline.train_q.evaluate import compare_partitions, summarize
 
@@ -63,6 +66,12 @@ def bench_adaptive(checkpoint: str | Path, scene: str | Path, out: str | Path, *
     if not scene.is_file():
         raise InputError(f"{scene}: no such scene file")
     qnet, qmeta = load_q(checkpoint / Q_WEIGHTS, device)
+    if weights == "pretrained":
+        if not (checkpoint / PRETRAINED).is_file():
+            raise InputError(f"{checkpoint}: no {PRETRAINED}")
+        qnet, _ = load_q(checkpoint / PRETRAINED, device)
+    elif weights != "final":
+        raise InputError(f"--weights {weights!r}: expected final or pretrained")
     rmodel = RModel.load(_r_checkpoint(checkpoint, qmeta["r_network"]), device)
     manifest = _manifest(checkpoint, scene, width, crops)
     for stage in (ScenegenStage(), GroundtruthStage()):
@@ -106,7 +115,8 @@ def bench_adaptive(checkpoint: str | Path, scene: str | Path, out: str | Path, *
     mp = max(pixels, 1) / 1e6
     per_mp = {"trace": t_trace / mp, "q": t_q / mp, "r": t_r / mp}
     per_mp["total"] = sum(per_mp.values())
-    return {"checkpoint": str(checkpoint), "scene": str(scene), "width": width,
+    return {"checkpoint": str(checkpoint), "weights": weights, "scene": str(scene),
+            "width": width,
             "crops": len(folders), "valid_pixels": pixels, **table, "per_crop": rows,
             "seconds_per_megapixel": per_mp,
             "seconds_at_96x54": per_mp["total"] * GOAL_PIXELS / 1e6,

@@ -149,7 +149,7 @@ def _bench_adaptive(args: argparse.Namespace) -> int:
     from pipeline.bench.adaptive import bench_adaptive
 
     r = bench_adaptive(args.checkpoint, args.scene, args.out, width=args.width,
-                       crops=args.crops, device=args.device)
+                       crops=args.crops, device=args.device, weights=args.weights)
     rows = r["partitions"]
     line = "; ".join(f"{n}: field {v['field_error']:.3g}, M2 {v['second_moment']:.3g}"
                      for n, v in rows.items())
@@ -309,5 +309,7 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     ad.add_argument("--out", default="runs/bench-adaptive", help="work folder (default "
                     "%(default)s)")
     ad.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    ad.add_argument("--weights", default="final", choices=("final", "pretrained"),
+                    help="the Q-network after Algorithm 1 (default) or after the pre-training")
     ad.add_argument("--json", action="store_true", help="print the result as JSON")
     ad.set_defaults(bench_func=_bench_adaptive)

@@ -11,4 +11,5 @@ Algorithm 1, then judged on the test split (paper sections 5 and 6; DESIGN.md se
 """
 
 Q_WEIGHTS = "q.safetensors"
+PRETRAINED = "q-pretrained.safetensors"
 METRICS = "metrics.json"

@@ -35,7 +35,7 @@ from pipeline.errors import InputError
 from pipeline.manifest import Manifest
 from pipeline.runner import Stage, StageOutputs, Task, TaskContext
 from pipeline.storage import atomic_write_json
-from pipeline.train_q import METRICS, Q_WEIGHTS
+from pipeline.train_q import METRICS, PRETRAINED, Q_WEIGHTS
 
 TASK = "q"
 
@@ -141,7 +141,7 @@ class TrainQStage(Stage):
         pre_curve = pretrain(net, train_ex, qcfg, cfg, ctx.rng("pretrain"), work / "pretrain",
                              ctx.device, tb, ctx.progress)
         t_pre = time.perf_counter() - t0
-        save_q(ctx.out_dir / "q-pretrained.safetensors", net, {"phase": "pretrained"})
+        save_q(ctx.out_dir / PRETRAINED, net, {"phase": "pretrained"})
         net.to(ctx.device)
         rank_pre = ranking(predict(net, test_ex, ctx.device), test_ex)
         rank_pre_train = ranking(predict(net, train_ex, ctx.device), train_ex)
