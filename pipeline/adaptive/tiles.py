@@ -80,6 +80,8 @@ def crop_tiles(folder: str | Path, tile: int) -> TileInputs:
     idx = idx.reshape(t_n, -1)
     ok = idx >= 0
     safe = np.maximum(idx, 0)
+    if len(pos) == 0:  # no valid pixel (sky, or an emitter seen directly): nothing to index
+        pos = nrm = tf = np.zeros((1, 3), np.float32)
     points = np.where(ok[..., None], pos[safe], 0).astype(np.float32)
     normals = np.where(ok[..., None], nrm[safe], 0).astype(np.float32)
     local = np.where(ok[..., None], tf[safe], 0).astype(np.float32)

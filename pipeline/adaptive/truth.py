@@ -106,6 +106,8 @@ def tile_truth(crop, crop_index: np.ndarray) -> TileTruth:
     gt = crop.gt(slice(None)).astype(np.float64) @ LUMINANCE  # (V, G, G)
     se = crop.gt_stderr(slice(None))
     se = np.zeros_like(gt) if se is None else se.astype(np.float64)
+    if len(gt) == 0:  # no valid pixel: an unscored tile
+        gt = se = np.zeros((1, crop.resolution, crop.resolution))
     return truth_from_cells(np.where(ok[:, None, None], gt[idx], 0.0),
                             np.where(ok[:, None, None], se[idx], 0.0), ok)
 
