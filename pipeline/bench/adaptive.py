@@ -8,9 +8,11 @@ those settings into ``--out``; on each crop, Algorithm 2 runs from the initial s
 samples traced on demand, then every partition of ``adaptive.compare`` is reconstructed by the
 R-network and scored against the crop's GT: the field error and the guiding second moment, per
 pixel (``partitions.npz`` in ``--out``) and over the image; ``ratio`` is adaptive over the best
-other partition on each measure (below 1: adaptive wins). The time of Algorithm 2 is split into
-tracing, the Q-network and the R-network's reconstruction of the final hierarchies, per megapixel
-of valid pixels, with what it would cost on a 96 x 54 image against 5 % of a 30 s render.
+other partition at equal samples on each measure (below 1: adaptive wins), ``ratio_all`` over
+every other partition, those that needed more samples (uniform depth 3) included. The time of
+Algorithm 2 is split into tracing, the Q-network and the R-network's reconstruction of the final
+hierarchies, per megapixel of valid pixels, with what it would cost on a 96 x 54 image against
+5 % of a 30 s render.
 """
 
 from __future__ import annotations

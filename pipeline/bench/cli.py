@@ -153,8 +153,9 @@ def _bench_adaptive(args: argparse.Namespace) -> int:
     rows = r["partitions"]
     line = "; ".join(f"{n}: field {v['field_error']:.3g}, M2 {v['second_moment']:.3g}"
                      for n, v in rows.items())
-    return _report(args, r, f"{r['scene']}: {line}; ratio field {r['ratio']['field_error']:.3f}"
-                            f", M2 {r['ratio']['second_moment']:.3f}; Algorithm 2 "
+    ratio = r["ratio"] or r["ratio_all"]
+    return _report(args, r, f"{r['scene']}: {line}; ratio field {ratio['field_error']:.3f}"
+                            f", M2 {ratio['second_moment']:.3f}; Algorithm 2 "
                             f"{r['seconds_per_megapixel']['total']:.0f} s/MP")
 
 

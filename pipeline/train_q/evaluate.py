@@ -103,9 +103,15 @@ def compare_partitions(env, qmodel: QModel, stop_fraction: float, initial_depth:
     return out, res
 
 
+EQUAL_SAMPLES = 1.1
+"""A partition counts as "at equal samples" within this factor of the adaptive's samples (a
+uniform depth-3 partition needs 4096 samples a pixel whatever the budget)."""
+
+
 def summarize(scores: list[dict[str, PartitionScore]]) -> dict[str, Any]:
     """Over crops: every partition's mean field error and second moment over all valid pixels,
-    its samples, and ``ratio``: adaptive over the best other partition, per measure."""
+    its samples, and ``ratio``: adaptive over the best other partition at equal samples (within
+    ``EQUAL_SAMPLES``), per measure; ``ratio_all`` over every other partition."""
     names = [k for k in scores[0] if not k.startswith("_")]
     rows: dict[str, dict[str, float]] = {}
     for n in names:
@@ -118,7 +124,17 @@ def summarize(scores: list[dict[str, PartitionScore]]) -> dict[str, Any]:
                    "samples_per_pixel": float(np.mean([s[n].samples for s in scores])),
                    "leaves_per_tile": float(np.mean([s[n].leaves for s in scores]))}
     others = [n for n in names if n != "adaptive"]
-    ratio = {m: rows["adaptive"][m] / max(min(rows[o][m] for o in others), 1e-300)
+    budget = rows["adaptive"]["samples_per_pixel"]
+    equal = [n for n in others if rows[n]["samples_per_pixel"] <= EQUAL_SAMPLES * budget]
+
+    def ratios(group: list[str]) -> tuple[dict[str, float], dict[str, str]]:
+        if not group:
+            return {}, {}
+        r = {m: rows["adaptive"][m] / max(min(rows[o][m] for o in group), 1e-300)
              for m in ("field_error", "second_moment")}
-    best = {m: min(others, key=lambda o: rows[o][m]) for m in ratio}
-    return {"partitions": rows, "ratio": ratio, "best_other": best}
+        return r, {m: min(group, key=lambda o: rows[o][m]) for m in r}
+
+    ratio, best = ratios(equal)
+    ratio_all, best_all = ratios(others)
+    return {"partitions": rows, "ratio": ratio, "best_other": best, "equal_samples": equal,
+            "ratio_all": ratio_all, "best_other_all": best_all}

@@ -124,10 +124,17 @@ def write_report(out: Path, name: str, metrics: dict[str, Any]) -> None:
         lines.append(f"| {n} | {row['samples_per_pixel']:.0f} | {row['leaves_per_tile']:.0f} | "
                      f"{_f(row['field_error'])} | {_f(row['field_error_median'])} | "
                      f"{_f(row['second_moment'])} | {_f(row['second_moment_median'])} |")
-    lines += ["", f"Adaptive over the best other partition: field error "
-              f"{_f(f10['ratio']['field_error'])} (best other: "
-              f"{f10['best_other']['field_error']}), second moment "
-              f"{_f(f10['ratio']['second_moment'])} (best other: "
-              f"{f10['best_other']['second_moment']}).", "",
+    if f10.get("ratio"):
+        lines += ["", f"Adaptive over the best other partition at equal samples "
+                  f"({', '.join(f10.get('equal_samples', []))}): field error "
+                  f"{_f(f10['ratio']['field_error'])} (best: "
+                  f"{f10['best_other']['field_error']}), second moment "
+                  f"{_f(f10['ratio']['second_moment'])} (best: "
+                  f"{f10['best_other']['second_moment']})."]
+    if f10.get("ratio_all"):
+        lines += [f"Over every other partition, more samples included: field error "
+                  f"{_f(f10['ratio_all']['field_error'])}, second moment "
+                  f"{_f(f10['ratio_all']['second_moment'])}."]
+    lines += ["",
               "![partitions](partitions.png)", ""]
     (out / "report.md").write_text("\n".join(lines))
