@@ -77,7 +77,8 @@ def partition_pictures(out: Path, env, adaptive_state, greedy_state, pixels: int
     fig, ax = plt.subplots(pixels, 3, figsize=(7.5, 2.5 * pixels), squeeze=False)
     for r, p in enumerate(chosen):
         g = truth.m1[truth.depth][p]
-        vmax = float(max(g.max(), 1e-30))
+        # A robust top of the colour scale: a GT cell of 2 samples can be a firefly.
+        vmax = float(max(np.percentile(g, 99), 1e-30))
         ax[r, 0].imshow(np.log1p(np.maximum(g, 0)), cmap="magma", extent=(0, 1, 1, 0),
                         vmin=0, vmax=np.log1p(vmax))
         ax[r, 0].set(xticks=[], yticks=[], title=f"GT, pixel {p}")
