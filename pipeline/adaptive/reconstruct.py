@@ -104,10 +104,14 @@ def reconstruct_nodes(model: RModel, tiles: TileInputs,
     """Per (state, internal block key): the (P, 16, 3) float64 reconstructed children, in slot
     order (module docstring)."""
     out: list[np.ndarray] = []
+    floors: dict[int, float] = {}
     for lo in range(0, len(nodes), max_batch):
         part = [_node_inputs(tiles, st, k) for st, k in nodes[lo:lo + max_batch]]
         g, stats, cover, wrap = (torch.as_tensor(np.stack(a)) for a in zip(*part, strict=True))
-        floor = torch.tensor([scale_floor(brightest(st)) for st, _ in nodes[lo:lo + max_batch]],
+        for st, _ in nodes[lo:lo + max_batch]:
+            if id(st) not in floors:  # once per state: it scans every leaf
+                floors[id(st)] = scale_floor(brightest(st))
+        floor = torch.tensor([floors[id(st)] for st, _ in nodes[lo:lo + max_batch]],
                              dtype=g.dtype)[:, None, None]
         dev = model.device
         t0 = time.perf_counter()

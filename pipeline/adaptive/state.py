@@ -215,7 +215,7 @@ def perform(actions: Sequence[tuple[TileState, int, int]], source: SampleSource)
                 raise ValueError(f"tile {st.tile}: block {(d, iu, iv)} has {s} samples per "
                                  f"block; doubling passes the limit {st.limits.max_spb}")
             requests.append(Request(st.tile, d, iu, iv, st.live.copy(), s))
-            where.append((st, key, key))
+            where.append((st, key))
         elif action == REFINE:
             if not ok_refine:
                 raise ValueError(f"tile {st.tile}: block {(d, iu, iv)} is at the maximum depth "
@@ -227,7 +227,7 @@ def perform(actions: Sequence[tuple[TileState, int, int]], source: SampleSource)
                 st.spb[ck] = s
                 st._prior[ck] = (parent.mean, parent.var)
                 requests.append(Request(st.tile, cd, cu, cv, st.live.copy(), s))
-                where.append((st, ck, key))
+                where.append((st, ck))
             for dct in (st._sum, st._sq, st._drawn, st._count, st._prior):
                 dct.pop(key, None)
             del st.spb[key]
@@ -235,7 +235,7 @@ def perform(actions: Sequence[tuple[TileState, int, int]], source: SampleSource)
             raise ValueError(f"unknown action {action!r}")
         st.actions += 1
         st.history.append((key, action))
-    for (st, k, _), (rad, act) in zip(where, source.trace(requests), strict=True):
+    for (st, k), (rad, act) in zip(where, source.trace(requests), strict=True):
         st._add(k, rad, act, st.live & st.valid)
         st._set_leaf(k)
     for st, key, action in actions:

@@ -22,8 +22,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from pipeline.errors import InputError
 
 GOAL_PIXELS = 96 * 54
@@ -45,7 +43,6 @@ def bench_adaptive(checkpoint: str | Path, scene: str | Path, out: str | Path, *
                    weights: str = "final") -> dict[str, Any]:
     """The scores of the module docstring; ``weights``: the checkpoint's ``final`` network or
     its ``pretrained`` one (before Algorithm 1)."""
-    import torch
 
     from pipeline.adaptive.algorithm2 import QModel
     from pipeline.adaptive.reconstruct import RModel
@@ -57,10 +54,10 @@ def bench_adaptive(checkpoint: str | Path, scene: str | Path, out: str | Path, *
     from pipeline.render.variant import init_mitsuba
     from pipeline.runner import SerialExecutor, StageOutputs, run_stage
     from pipeline.scenegen.stage import ScenegenStage
-    from pipeline.storage import atomic_write_bytes
     from pipeline.train_q import PRETRAINED, Q_WEIGHTS
     from pipeline.train_q.environment import Environment
     from pipeline.train_q.evaluate import compare_partitions, summarize
+    from pipeline.train_q.examples import save as save_arrays
 
     checkpoint, scene, out = Path(checkpoint), Path(scene), Path(out)
     if not (checkpoint / Q_WEIGHTS).is_file():
@@ -82,7 +79,6 @@ def bench_adaptive(checkpoint: str | Path, scene: str | Path, out: str | Path, *
             raise InputError(f"{scene}: {stage.name} failed: {next(iter(rep.failed.values()))}")
     folders = sorted(StageOutputs.load(out, "groundtruth").tasks.values())
     mi = init_mitsuba(manifest.render.variant)
-    torch.set_num_threads(max(1, torch.get_num_threads()))
     limits = Limits(**{"max_depth": qmeta["limits"]["max_depth"],
                        "max_spb": qmeta["limits"]["max_spb"],
                        "max_actions": qmeta["limits"]["max_actions"]})
@@ -108,11 +104,7 @@ def bench_adaptive(checkpoint: str | Path, scene: str | Path, out: str | Path, *
         for k, v in scores.items():
             arrays[f"{folder.name}/{k}/field_error"] = v.field_error
             arrays[f"{folder.name}/{k}/second_moment"] = v.second_moment
-    import io
-
-    buf = io.BytesIO()
-    np.savez(buf, **arrays)
-    atomic_write_bytes(out / "partitions.npz", buf.getvalue())
+    save_arrays(out / "partitions.npz", arrays)
     table = summarize(per_crop)
     mp = max(pixels, 1) / 1e6
     per_mp = {"trace": t_trace / mp, "q": t_q / mp, "r": t_r / mp}

@@ -94,38 +94,33 @@ class Environment:
         return initial_states(self.source, self.limits, depth, 1, tiles)
 
     # errors ------------------------------------------------------------------------------------
-    def _errors(self, items: list[tuple[TileState, int, list[int]]]) -> list[np.ndarray]:
-        """Per (state, internal node n, blocks to score among n's children or n's children's
-        children): (P,) E of those blocks with the R-network's values. Node calls batched."""
+    def _block_values(self, items: list[tuple[TileState, list[int]]]
+                      ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per (state, blocks): the blocks' keys (K,) and the R-network's luminance (P, K) of
+        each, reconstructed with its siblings (the R-network on its parent). Node calls of all
+        items batched."""
         nodes: list[tuple[TileState, int]] = []
         slots: list[list[tuple[int, int, int]]] = []  # per item: (node index, slot, block)
-        for st, _node, blocks in items:
+        for st, blocks in items:
             entry = []
-            need = {}
+            need: dict[int, int] = {}
             for blk in blocks:
                 par = _parent_key(blk)
                 if par not in need:
                     need[par] = len(nodes)
                     nodes.append((st, par))
-                slot = _children(par).index(blk)
-                entry.append((need[par], slot, blk))
+                entry.append((need[par], _children(par).index(blk), blk))
             slots.append(entry)
         recs = reconstruct_nodes(self.rmodel, self.tiles, nodes) if nodes else []
-        out = []
-        for (st, _, _), entry in zip(items, slots, strict=True):
-            keys = np.array([b for _, _, b in entry], np.int64)
-            vals = np.stack([recs[i][:, s] @ LUMINANCE for i, s, _ in entry], 1)
-            out.append(self.truth[st.tile].error(keys, vals))
-        return out
+        return [(np.array([b for _, _, b in entry], np.int64),
+                 np.stack([recs[i][:, s] @ LUMINANCE for i, s, _ in entry], 1))
+                for entry in slots]
 
-    def _values(self, st: TileState, blocks: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        e = []
-        for blk in blocks:
-            par = _parent_key(blk)
-            e.append((par, _children(par).index(blk)))
-        recs = reconstruct_nodes(self.rmodel, self.tiles, [(st, p) for p, _ in e])
-        return (np.array(blocks, np.int64),
-                np.stack([r[:, s] @ LUMINANCE for r, (_, s) in zip(recs, e, strict=True)], 1))
+    def _errors(self, items: list[tuple[TileState, list[int]]]) -> list[np.ndarray]:
+        """Per (state, blocks): (P,) E of those blocks with the R-network's values."""
+        return [self.truth[st.tile].error(keys, vals)
+                for (st, _), (keys, vals) in zip(items, self._block_values(items),
+                                                 strict=True)]
 
     # evaluation --------------------------------------------------------------------------------
     def evaluate(self, pairs: Sequence[tuple[TileState, int]],
@@ -168,9 +163,9 @@ class Environment:
             return [int(k) for k in st.leaf_keys().tolist()
                     if B.contains(*B.unpack_key(key), *B.unpack_key(k))]
 
-        items = [(st, key, [key]) for st, key in pairs]
-        items += [(s1, pairs[pi][1], domain(s1, pairs[pi][1])) for (pi, a), s1 in succ.items()]
-        items += [(g[0][0], pairs[pi][1], domain(g[0][0], pairs[pi][1]))
+        items = [(st, [key]) for st, key in pairs]
+        items += [(s1, domain(s1, pairs[pi][1])) for (pi, a), s1 in succ.items()]
+        items += [(g[0][0], domain(g[0][0], pairs[pi][1]))
                   for g, (pi, a, a2) in zip(second, second_where, strict=True)]
         errs = self._errors(items)
         n = len(pairs)
@@ -201,12 +196,10 @@ class Environment:
         return out
 
     def _noise(self, st: TileState, key: int, s1: TileState) -> np.ndarray:
-        truth = self.truth[st.tile]
-        ka, va = self._values(st, [key])
         dom = [int(k) for k in s1.leaf_keys().tolist()
                if B.contains(*B.unpack_key(key), *B.unpack_key(k))]
-        kb, vb = self._values(s1, dom)
-        return truth.noise(ka, va, kb, vb)
+        (ka, va), (kb, vb) = self._block_values([(st, [key]), (s1, dom)])
+        return self.truth[st.tile].noise(ka, va, kb, vb)
 
     # states ------------------------------------------------------------------------------------
     def random_walks(self, states: list[TileState], steps: Sequence[int],

@@ -34,7 +34,7 @@ from typing import Any
 from pipeline.errors import InputError
 from pipeline.manifest import Manifest
 from pipeline.runner import Stage, StageOutputs, Task, TaskContext
-from pipeline.storage import atomic_write_json
+from pipeline.storage import atomic_write_json, atomic_write_text
 from pipeline.train_q import METRICS, PRETRAINED, Q_WEIGHTS
 
 TASK = "q"
@@ -199,7 +199,7 @@ class TrainQStage(Stage):
         for folder in outputs.tasks.values():
             report = Path(folder) / "report.md"
             if report.is_file():
-                (Path(outputs.root) / "report.md").write_text(report.read_text())
+                atomic_write_text(Path(outputs.root) / "report.md", report.read_text())
                 metrics = json.loads((Path(folder) / METRICS).read_text())
                 atomic_write_json(Path(outputs.root) / "report.json", metrics["fig10"])
 

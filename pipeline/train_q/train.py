@@ -95,6 +95,23 @@ def _load_state(b: bytes) -> dict[str, Any]:
     return torch.load(io.BytesIO(b), weights_only=False)
 
 
+def _restore(blob: bytes, net: QNetwork, opt: torch.optim.Optimizer,
+             rng: np.random.Generator) -> dict[str, Any]:
+    """Network, Adam and generator from a checkpoint's state; the rest of it returned."""
+    s = _load_state(blob)
+    net.load_state_dict(s["net"])
+    opt.load_state_dict(s["opt"])
+    rng.bit_generator.state = s["rng"]
+    return s
+
+
+def _step(net: QNetwork, opt: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+    opt.zero_grad()
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
+    opt.step()
+
+
 def pretrain(net: QNetwork, ex: dict[str, np.ndarray], qcfg: QNetworkConfig,
              cfg: TrainQConfig, rng: np.random.Generator, work: Path, device: str = "cpu",
              writer: Any = None, progress: Callable[..., Any] | None = None) -> Curve:
@@ -105,11 +122,7 @@ def pretrain(net: QNetwork, ex: dict[str, np.ndarray], qcfg: QNetworkConfig,
     ck = load_checkpoint(work)
     if ck is not None:
         step, blob = ck
-        s = _load_state(blob)
-        net.load_state_dict(s["net"])
-        opt.load_state_dict(s["opt"])
-        rng.bit_generator.state = s["rng"]
-        curve = s["curve"]
+        curve = _restore(blob, net, opt, rng)["curve"]
     n = len(ex["x"])
     bar = progress(total=cfg.pretrain_steps, desc="pretrain", initial=step) if progress else None
     net.train()
@@ -118,10 +131,7 @@ def pretrain(net: QNetwork, ex: dict[str, np.ndarray], qcfg: QNetworkConfig,
         idx = rng.choice(n, size=min(cfg.batch_size, n), replace=False)
         x, t, w = _batch(ex, idx, device)
         loss = loss_of(net, x, t, w)
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
-        opt.step()
+        _step(net, opt, loss)
         step += 1
         running.append(float(loss.detach()))
         if step % cfg.log_every == 0:
@@ -201,21 +211,18 @@ def finetune(net: QNetwork, envs: Callable[[int], Any], n_crops: int, qcfg: QNet
     work.mkdir(parents=True, exist_ok=True)
     opt = torch.optim.Adam(net.parameters(), lr=qcfg.learning_rate)
     replay = Replay(cfg.replay_size)
-    if seed_examples is not None:
-        n = len(seed_examples["x"])
-        for i in rng.choice(n, size=min(n, cfg.replay_size), replace=False):
-            w = seed_examples["valid"][i][:, None] & seed_examples["mask"][i][None, :]
-            replay.add(seed_examples["x"][i], seed_examples["target"][i], w)
     curve, episode, taken, refines, t_spent = Curve(), 0, 0, 0, 0.0
     ck = load_checkpoint(work)
     if ck is not None:
         episode, blob = ck
-        s = _load_state(blob)
-        net.load_state_dict(s["net"])
-        opt.load_state_dict(s["opt"])
-        rng.bit_generator.state = s["rng"]
+        s = _restore(blob, net, opt, rng)
         replay = pickle.loads(s["replay"])
         curve, taken, refines, t_spent = s["curve"], s["taken"], s["refines"], s["seconds"]
+    elif seed_examples is not None:  # a resumed run has the memory from its checkpoint
+        n = len(seed_examples["x"])
+        for i in rng.choice(n, size=min(n, cfg.replay_size), replace=False):
+            w = seed_examples["valid"][i][:, None] & seed_examples["mask"][i][None, :]
+            replay.add(seed_examples["x"][i], seed_examples["target"][i], w)
     bar = (progress(total=cfg.finetune_episodes, desc="finetune", initial=episode, unit="ep")
            if progress else None)
     while episode < cfg.finetune_episodes:
@@ -246,10 +253,7 @@ def finetune(net: QNetwork, envs: Callable[[int], Any], n_crops: int, qcfg: QNet
                 for _ in range(cfg.train_per_action):
                     xb, tb, wb = replay.batch(rng, cfg.batch_size, device)
                     loss = loss_of(net, xb, tb, wb)
-                    opt.zero_grad()
-                    loss.backward()
-                    torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
-                    opt.step()
+                    _step(net, opt, loss)
                 net.eval()
                 curve.add(taken, float(loss.detach()))
                 if writer is not None and taken % cfg.log_every == 0:

@@ -30,10 +30,10 @@ def test_rewards_and_two_step_targets(env_factory):
     (ev,) = env.evaluate([(st, key)], noise=True)
     assert ev.valid.tolist() == [True, True]
     # r(s, a) = E_j(s) - E_j(s'), E_j over the leaves inside B_j in each state.
-    e0 = env._errors([(st, key, [key])])[0]
+    e0 = env._errors([(st, [key])])[0]
     kids = [int(k) for k in B.block_key(*B.children(*B.unpack_key(key))).tolist()]
-    e_res = env._errors([(ev.successors[RESAMPLE], key, [key])])[0]
-    e_ref = env._errors([(ev.successors[REFINE], key, kids)])[0]
+    e_res = env._errors([(ev.successors[RESAMPLE], [key])])[0]
+    e_ref = env._errors([(ev.successors[REFINE], kids)])[0]
     # (float32 networks run in other batches: equal to their rounding)
     tol = 1e-4 * np.abs(e0).max()
     np.testing.assert_allclose(ev.reward[:, RESAMPLE], e0 - e_res, rtol=1e-3, atol=tol)

@@ -50,17 +50,19 @@ def test_pretrain_learns_and_resumes(setup, tmp_path):
 
 
 def test_finetune_runs_algorithm_1_and_resumes(setup, tmp_path):
-    env, _ = setup
+    """With the replay memory seeded by the pre-training's examples, as the stage runs it."""
+    env, ex = setup
     cfg = TrainQConfig(finetune_episodes=2, batch_size=2, replay_size=8, train_per_action=1)
     straight = _net()
     curve, counts = finetune(straight, env, 2, QCFG, cfg, np.random.default_rng(2),
-                             tmp_path / "a")
+                             tmp_path / "a", seed_examples=ex)
     assert counts["episodes"] == 2 and counts["actions"] == 6 and len(curve.loss) == 6
     first = _net()
     finetune(first, env, 2, QCFG, cfg.model_copy(update={"finetune_episodes": 1}),
-             np.random.default_rng(2), tmp_path / "b")
+             np.random.default_rng(2), tmp_path / "b", seed_examples=ex)
     again = _net(3)
-    _, c2 = finetune(again, env, 2, QCFG, cfg, np.random.default_rng(0), tmp_path / "b")
+    _, c2 = finetune(again, env, 2, QCFG, cfg, np.random.default_rng(0), tmp_path / "b",
+                     seed_examples=ex)
     assert c2["actions"] == 6
     for p, q in zip(straight.state_dict().values(), again.state_dict().values(), strict=True):
         torch.testing.assert_close(p, q, rtol=0, atol=0)
