@@ -11,7 +11,8 @@ OUT ?=
 RUNARGS := --manifest $(MANIFEST) $(if $(WORKERS),--workers $(WORKERS)) $(if $(OUT),--out $(OUT))
 
 .PHONY: setup llvm smoke run scenes groundtruth train-r train-q eval eval-scene import-scene base-scenes test \
-        test-fast lint bench-tracer bench-groundtruth bench-guided validate clean
+        test-fast lint bench-tracer bench-groundtruth bench-guided validate clean eval-learned \
+        ship-checkpoint render
 
 setup: $(STAMP) llvm
 
@@ -59,6 +60,24 @@ BUDGETS ?= 10,30,60
 eval-scene: setup
 	@test -n "$(SCENE)" -a -n "$(DIR)" || { echo "usage: make eval-scene SCENE=... DIR=... [BUDGETS=10,30,60]" >&2; exit 2; }
 	$(PY) -m pipeline eval-scene --scene "$(SCENE)" --out "$(DIR)" --budgets $(BUDGETS)
+
+# The learned method's equal-time tables, NEE on and off (scenegen, then eval; about 70 minutes
+# on 2 cores): runs/learned and runs/learned-nee-off.
+eval-learned: setup
+	for m in learned learned-nee-off; do \
+	  $(PY) -m pipeline scenegen --manifest manifests/$$m.yaml && \
+	  $(PY) -m pipeline eval --manifest manifests/$$m.yaml || exit $$?; done
+
+# The shipped checkpoint from a run that went through train_r and train_q.
+RUN ?= runs/cpu
+ship-checkpoint: setup
+	$(PY) -m pipeline ship-checkpoint --run $(RUN) --out pipeline/models/cpu
+
+# A scene whose XML names <integrator type="learned_guiding">: make render SCENE=... IMAGE=out.exr
+SPP ?= 64
+render: setup
+	@test -n "$(SCENE)" -a -n "$(IMAGE)" || { echo "usage: make render SCENE=... IMAGE=out.exr [SPP=64]" >&2; exit 2; }
+	$(PY) -m pipeline render --scene "$(SCENE)" --out "$(IMAGE)" --spp $(SPP)
 
 # make import-scene FILE=path/to/scene.xml DIR=out/folder
 import-scene: setup

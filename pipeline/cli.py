@@ -69,11 +69,23 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("base-scenes", help="list the built-in base scenes with their descriptions")
     p = sub.add_parser("validate", help="validate a manifest and print it with defaults")
     p.add_argument("--manifest", "-m", required=True, help="manifest YAML file")
+    p = sub.add_parser("ship-checkpoint", help="make a learned checkpoint folder (R- and "
+                       "Q-network, model card) from a pipeline run",
+                       description="Copy the R- and Q-network of a run that went through "
+                       "train_r and train_q into a checkpoint folder with card.json and "
+                       "MODEL_CARD.md (pipeline/models/cpu is the shipped one).")
+    p.add_argument("--run", type=Path, required=True, help="the run folder (e.g. runs/cpu)")
+    p.add_argument("--out", type=Path, required=True, help="the checkpoint folder")
+    p.add_argument("--seconds-per-pixel", type=float, default=None,
+                   help="the measured preprocessing of 'ours' per film pixel, for the card "
+                   "(its first guess of the time before a scene has run)")
     from pipeline.bench.cli import add_bench_parser
     from pipeline.eval.cli import add_eval_scene_parser
+    from pipeline.plugin.cli import add_render_parser
 
     add_bench_parser(sub)
     add_eval_scene_parser(sub)
+    add_render_parser(sub)
     return parser
 
 
@@ -158,6 +170,19 @@ def main(argv: list[str] | None = None) -> int:
             return args.bench_func(args)
         if args.command == "eval-scene":
             return args.eval_func(args)
+        if args.command == "render":
+            return args.render_func(args)
+        if args.command == "ship-checkpoint":
+            from pipeline.adaptive.checkpoint import ship
+
+            command = " ".join(["python -m pipeline ship-checkpoint", "--run", str(args.run),
+                                "--out", str(args.out)]
+                               + ([f"--seconds-per-pixel {args.seconds_per_pixel:g}"]
+                                  if args.seconds_per_pixel is not None else []))
+            card = ship(args.run, args.out, command, args.seconds_per_pixel)
+            print(f"{args.out}: {card['size']['bytes'] / 1e6:.2f} MB, model card "
+                  f"{args.out / 'MODEL_CARD.md'}")
+            return EXIT_OK
         parser.error(f"unknown command {args.command}")
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)

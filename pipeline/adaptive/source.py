@@ -20,7 +20,7 @@ import numpy as np
 from pipeline.adaptive.tiles import TileInputs
 from pipeline.directions import blocks as B
 from pipeline.directions.square import square_to_local
-from pipeline.render.tracer import IncidentRadianceTracer
+from pipeline.render.tracer import IncidentRadianceTracer, aligned
 from pipeline.seeds import uint32_seed
 
 
@@ -93,7 +93,7 @@ class SampleSource:
         dr, mi = self.tracer._dr, self.tracer._mi
 
         def vec(a, cls):
-            a = np.ascontiguousarray(np.asarray(a, np.float32).T)
+            a = aligned(np.asarray(a, np.float32).T)
             return cls(*(mi.Float(a[k]) for k in range(3)))
 
         n = len(u0)
@@ -101,13 +101,14 @@ class SampleSource:
         nrm = vec(normals, mi.Vector3f)
         frame = mi.Frame3f(vec(frames, mi.Vector3f))
         sampler = self.tracer.sampler
-        # An opaque seed: a literal one would compile a new kernel on every call.
+        # An opaque seed, and aligned inputs (``aligned``): either would otherwise compile a
+        # new kernel on every call.
         sampler.seed(dr.opaque(mi.UInt32, uint32_seed(self.seed, "adaptive", self.calls,
                                                       self.rays)), n)
         xi = sampler.next_2d()
-        bs = mi.Float(size.astype(np.float32))
-        u = dr.fma(xi.x, bs, mi.Float(u0.astype(np.float32)))
-        v = dr.fma(xi.y, bs, mi.Float(v0.astype(np.float32)))
+        bs = mi.Float(aligned(size))
+        u = dr.fma(xi.x, bs, mi.Float(aligned(u0)))
+        v = dr.fma(xi.y, bs, mi.Float(aligned(v0)))
         w = frame.to_world(mi.Vector3f(*square_to_local(u, v)))
         active = dr.dot(w, nrm) > 0
         radiance = self.tracer.radiance(p, nrm, w, active, sampler)

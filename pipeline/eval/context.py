@@ -44,8 +44,10 @@ class GuideConfig:
 
     @classmethod
     def from_settings(cls, s: EvalConfig) -> GuideConfig:
-        """The guide configuration an evaluation's settings give (before a name's tokens)."""
-        return cls(s.guide_target, s.guide_frame, s.alpha_max, s.alpha_z, s.gate)
+        """The guide configuration an evaluation's settings give (before a name's tokens).
+        Without NEE the target is "L": nothing is left to NEE."""
+        target = s.guide_target if s.nee == "on" else "L"
+        return cls(target, s.guide_frame, s.alpha_max, s.alpha_z, s.gate)
 
     @property
     def pilot_frame(self) -> str:
@@ -84,6 +86,39 @@ class EvalContext:
     """(P,) the reference's luminance."""
     _oracle: dict[tuple, dict[int, PilotGuide]] = field(default_factory=dict)
     oracle_s: float = 0.0
+    shared: dict[str, Any] = field(default_factory=dict)
+    """What one method leaves for another (the partition ``ours`` chose, for ``oracle``), and
+    what is loaded once (the learned checkpoint)."""
+
+    @property
+    def nee(self) -> bool:
+        """Next-event estimation in every method (``EvalConfig.nee``)."""
+        return self.settings.nee == "on"
+
+    def path_integrator(self) -> Any:
+        """The unguided path tracer of this evaluation: Mitsuba's ``path`` with NEE, the
+        ``guided`` integrator without a guide and without NEE otherwise (``path`` has no
+        switch)."""
+        if self.nee:
+            return self.mi.load_dict({"type": "path", "max_depth": self.max_depth})
+        from pipeline.render.guided.integrator import guided_integrator
+
+        return guided_integrator(self.max_depth, None, nee=False)
+
+    def guided_integrator(self, guide: Any) -> Any:
+        """The ``guided`` integrator with ``guide``, at this evaluation's depth and NEE."""
+        from pipeline.render.guided.integrator import guided_integrator
+
+        return guided_integrator(self.max_depth, guide, nee=self.nee)
+
+    def learned(self) -> Any:
+        """The learned methods' checkpoint (``EvalConfig.checkpoint``; None: the shipped one),
+        loaded once."""
+        if "checkpoint" not in self.shared:
+            from pipeline.adaptive.checkpoint import load_checkpoint
+
+            self.shared["checkpoint"] = load_checkpoint(self.settings.checkpoint)
+        return self.shared["checkpoint"]
 
     @property
     def guide(self) -> GuideConfig:

@@ -14,8 +14,8 @@ tokens override it per method), and the ``gate`` that renders with ``path`` wher
 promises no gain at its cost. The SD-tree has its own, learned online. Each method also gives,
 for one chosen pixel, its guiding density over the pixel's square (u rows, v columns).
 
-``make_method`` is the registry of methods by name: the only module that imports both the
-methods here and the SD-tree's (both build on ``context``).
+``make_method`` is the registry of methods by name: the only module that imports the methods
+here, the SD-tree's and the learned ones (``learned``; all build on ``context``).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from pipeline.eval.context import SQUARE_RES, EvalContext, GuideConfig, Method, 
 from pipeline.eval.metrics import EPSILON, luminance_variance
 from pipeline.eval.pilot import PilotGuide
 from pipeline.eval.sdtree.method import SDTreeMethod
-from pipeline.manifest.method_names import parse_method_name
+from pipeline.manifest.method_names import LEARNED, parse_method_name
 from pipeline.seeds import uint32_seed
 
 
@@ -64,7 +64,7 @@ class PathTracer(Method):
 
     def run(self, ec: EvalContext, budget_s: float, seed: int, on_round=None) -> BudgetRun:
         t_start = time.perf_counter()
-        integrator = ec.mi.load_dict({"type": "path", "max_depth": ec.max_depth})
+        integrator = ec.path_integrator()
         return render_budget(ec.mi, ec.scene, integrator, budget_s, seed, t_start,
                              on_round=on_round)
 
@@ -91,8 +91,20 @@ def predicted_variance_ratio(guide: PilotGuide, v_pt: np.ndarray, ref_l: np.ndar
     return float((wt * v_g).sum() / max((wt * v_pt).sum(), 1e-300))
 
 
+def measured_variance_ratio(guided: list[np.ndarray], path: list[np.ndarray],
+                            ref_l: np.ndarray | None) -> float:
+    """The guided probes' variance over the path probes' (luminance, per pixel, weighted as the
+    rMSE weighs pixels: ``1 / (ref^2 + 0.01)``; the probes' own mean where no reference)."""
+    vg, lg = luminance_variance(np.stack(guided), 1)
+    vp, lp = luminance_variance(np.stack(path), 1)
+    ref = lp if ref_l is None else ref_l
+    wt = 1.0 / (np.square(ref) + EPSILON)
+    return float((wt * vg).sum() / max((wt * vp).sum(), 1e-300))
+
+
 def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
-         rounds: int = 4) -> tuple[Any, dict[str, Any], list[tuple[int, np.ndarray]]]:
+         rounds: int = 4, measured: bool = False
+         ) -> tuple[Any, dict[str, Any], list[tuple[int, np.ndarray]]]:
     """The integrator to render with: ``build()`` (the guided one) if guiding promises a gain
     at its cost, else Mitsuba's ``path``; the decision, and the probe images it rendered.
 
@@ -105,18 +117,22 @@ def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
     tail). ``v_pt`` comes from the reference when ``given`` (an oracle: the GT is given)
     and ``ec`` has it, else from the path probe's rounds. All of it counts in the method's time.
     """
-    path = ec.mi.load_dict({"type": "path", "max_depth": ec.max_depth})
+    path = ec.path_integrator()
     if not np.any(guide.alpha > 0):
         return path, {"gate": "path", "gate_reason": "alpha is 0 everywhere"}, []
     w, h = ec.size
     spp = max(2, -(-(1 << 19) // (w * h * rounds)))  # about 2^19 paths a round
 
     def probe(integ: Any, name: str) -> tuple[float, list[np.ndarray]]:
-        t0 = time.perf_counter()
-        imgs = [render_image(ec.mi, ec.scene, integ, spp,
-                             uint32_seed(ec.seed, "gate", name, k, guide.depth))
-                for k in range(rounds)]
-        return time.perf_counter() - t0, imgs
+        # The median round times the rounds: a compile (a new kernel) or a hiccup of the shared
+        # machine in one round does not decide the cost.
+        imgs, times = [], []
+        for k in range(rounds):
+            t0 = time.perf_counter()
+            imgs.append(render_image(ec.mi, ec.scene, integ, spp,
+                                     uint32_seed(ec.seed, "gate", name, k, guide.depth)))
+            times.append(time.perf_counter() - t0)
+        return float(np.median(times)) * rounds, imgs
 
     prior: list[tuple[int, np.ndarray]] = []
     t_path = None
@@ -131,16 +147,28 @@ def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
                                 "gate_variance_from": source}
     if predicted >= 1.0:
         return path, {"gate": "path", "gate_reason": "no gain predicted", **decision}, prior
+    t0 = time.perf_counter()
     integrator = build()
     render_image(ec.mi, ec.scene, integrator, 1, uint32_seed(ec.seed, "gate-warm"))  # compile
+    t_build = time.perf_counter() - t0
     t_guided, guided_imgs = probe(integrator, "guided")
     if t_path is None:
         t_path, imgs = probe(path, "path")
         prior += [(spp, img) for img in imgs]
     cost = t_guided / max(t_path, 1e-9)
     use = predicted * cost < 1.0
-    if use:  # the decision depends on the clock, not on these images: dropping them is unbiased
+    if measured:
+        # A guide whose promise rests on its own field: the probes judge it. The decision then
+        # depends on the probe images, so none of them enters the image.
+        path_imgs = [img for _, img in prior[-rounds:]]
+        ratio = measured_variance_ratio(guided_imgs, path_imgs, ec.ref_luminance)
+        decision["measured_variance_ratio"] = ratio
+        use = use and ratio * cost < 1.0
+        prior = []
+    elif use:  # the decision depends on the clock, not on these images: dropping them is unbiased
         prior += [(spp, img) for img in guided_imgs]
+    decision.update({"gate_build_s": t_build, "gate_probe_path_s": t_path,
+                     "gate_probe_guided_s": t_guided})
     return (integrator if use else path), {
         "gate": "guided" if use else "path",
         "gate_reason": "gain beats cost" if use else "cost beats gain", "cost_ratio": cost,
@@ -149,17 +177,17 @@ def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
 
 def _guided(ec: EvalContext, guide: PilotGuide) -> Any:
     """The ``guided`` integrator of a pilot guide, at the evaluation's depth."""
-    from pipeline.render.guided.integrator import guided_integrator
-
-    return guided_integrator(ec.max_depth, guide.pixel_guide())
+    return ec.guided_integrator(guide.pixel_guide())
 
 
 def _render_guided(ec: EvalContext, guide: PilotGuide, cfg: GuideConfig, budget_s: float,
-                   seed: int, t_start: float, on_round=None, given: bool = False) -> BudgetRun:
+                   seed: int, t_start: float, on_round=None, given: bool = False,
+                   measured: bool = False) -> BudgetRun:
     decision: dict[str, Any] = {}
     prior: list[tuple[int, np.ndarray]] = []
     if cfg.gate:
-        integrator, decision, prior = gate(ec, guide, lambda: _guided(ec, guide), given)
+        integrator, decision, prior = gate(ec, guide, lambda: _guided(ec, guide), given,
+                                           measured=measured)
     else:
         integrator = _guided(ec, guide)
     run = render_budget(ec.mi, ec.scene, integrator, budget_s, seed, t_start, on_round=on_round)
@@ -231,6 +259,10 @@ class Samples(Method):
 def make_method(name: str) -> Method:
     """A method by its report name (``pipeline.manifest.method_names``; ValueError if none)."""
     parsed = parse_method_name(name)
+    if parsed.kind in LEARNED:
+        from pipeline.eval.learned import LearnedOracle, Ours
+
+        return LearnedOracle() if parsed.kind == "oracle" else Ours(parsed.kind == "ours-r-only")
     if parsed.kind == "pt":
         return PathTracer()
     if parsed.kind == "samples":

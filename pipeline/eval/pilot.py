@@ -36,13 +36,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from pipeline.directions.blocks import blocks_per_axis
 from pipeline.directions.guiding import DEFAULT_FLOOR, LeafDistribution, leaf_probabilities
 from pipeline.directions.hierarchy import Hierarchy
+from pipeline.directions.selection import choose_alpha
 from pipeline.directions.square import local_to_square, square_to_local
 from pipeline.eval.metrics import EPSILON
 from pipeline.imaging import luminance
@@ -54,7 +55,6 @@ from pipeline.seeds import uint32_seed
 if TYPE_CHECKING:
     from pipeline.render.guided.pixel import PixelGuide
 
-ALPHA_GRID = np.round(np.arange(0.0, 0.951, 0.05), 2)
 
 
 @dataclass
@@ -136,67 +136,6 @@ def _loo_square_density(vals: np.ndarray, h: Hierarchy, t: np.ndarray, s_iu: np.
     return np.where(total_loo > 0, p_leaf, area) / area
 
 
-class AlphaChoice(NamedTuple):
-    """What ``choose_alpha`` decided per pixel, and the second moments it decided from."""
-
-    alpha: np.ndarray
-    """(C,) float32 selection probabilities."""
-    gain: np.ndarray
-    """(C,) M2(alpha) / M2(0)."""
-    m2_0: np.ndarray
-    """(C,) estimated second moment with BSDF sampling alone."""
-    m2: np.ndarray
-    """(C,) estimated second moment at the chosen alpha."""
-    mean: np.ndarray
-    """(C,) estimated integral of ``g`` (the same for every alpha)."""
-
-
-def choose_alpha(g: np.ndarray, denom: np.ndarray, p_bsdf: np.ndarray, p_guide: np.ndarray,
-                 alpha_max: float, delta: np.ndarray | None = None, *, z: float = 0.0,
-                 groups: np.ndarray | None = None) -> AlphaChoice:
-    """Per-pixel argmin of the estimated second moment over ``ALPHA_GRID`` (<= alpha_max).
-
-    Inputs (C, S) over all pilot samples of each pixel (uniform and BSDF-sampled): the integrand
-    ``g``, the balance-heuristic denominator ``denom = N_u q + N_b p_bsdf``, and the BSDF's and
-    the guide's solid-angle densities; ``delta`` (C,) is the second moment of the BSDF's delta
-    lobes (guiding leaves it 1 / (1 - alpha) larger).
-
-    **Shrinkage** (``z > 0``): the change ``M2(alpha) - M2(0)`` is a sum of per-sample terms,
-    whose standard error comes from their spread within each sampling technique (``groups``
-    (S,): the technique of each column; default one). The rule minimizes the upper bound
-    ``M2(alpha) - M2(0) + z * se``, so alpha leaves 0 only where the pilot shows a gain beyond
-    its own noise: a few lucky samples (or one unlucky missing one) do not buy a large alpha.
-    """
-    grid = ALPHA_GRID[ALPHA_GRID <= alpha_max + 1e-9]
-    g2 = np.where(denom > 0, g * g / np.where(denom > 0, denom, 1.0), 0.0)
-    d2 = np.zeros(g.shape[0]) if delta is None else np.asarray(delta, np.float64)
-    groups = np.zeros(g.shape[1], np.int64) if groups is None else np.asarray(groups)
-    labels = [groups == k for k in np.unique(groups)]
-
-    def terms(a: float) -> np.ndarray:
-        p = a * p_guide + (1.0 - a) * p_bsdf
-        return np.where(p > 0, g2 / np.where(p > 0, p, 1.0), np.where(g2 > 0, np.inf, 0.0))
-
-    t0 = terms(0.0)
-    m2 = np.empty((g.shape[0], len(grid)))
-    score = np.empty_like(m2)
-    for j, a in enumerate(grid):  # a handful of candidates, each vectorized over all samples
-        t = t0 if j == 0 else terms(a)
-        m2[:, j] = t.sum(axis=1) + d2 / (1.0 - a)
-        score[:, j] = m2[:, j]
-        if z > 0 and j > 0:
-            with np.errstate(invalid="ignore"):
-                d = t - t0
-                var = sum(m.sum() * d[:, m].var(axis=1, ddof=1) for m in labels if m.sum() > 1)
-            score[:, j] += z * np.sqrt(np.nan_to_num(var, nan=np.inf))
-    best = np.argmin(score, axis=1)  # ties (e.g. nothing to gain): the first, alpha = 0
-    m0 = m2[:, 0]
-    mb = m2[np.arange(len(best)), best]
-    gain = np.where(m0 > 0, mb / np.where(m0 > 0, m0, 1.0), 1.0)
-    mean = np.where(denom > 0, g / np.where(denom > 0, denom, 1.0), 0.0).sum(axis=1)
-    return AlphaChoice(grid[best].astype(np.float32), gain, m0, mb, mean)
-
-
 def _target(mi: Any, scene: Any, tracer: IncidentRadianceTracer, si: Any, nl: Any, w: Any,
             p_b: Any, active: Any, sampler: Any, target: str = "T") -> Any:
     """The guide target (luminance) of each lane: ``T(w)`` (see the module docstring) or, with
@@ -238,7 +177,8 @@ def _tile_normals(mi: Any, scene: Any, seed: int, tile: int) -> np.ndarray:
 def pilot_guides(mi: Any, scene: Any, depths: list[int], spl: int, max_depth: int, seed: int,
                  alpha_max: float = 0.8, bsdf_samples: int = 32, rays_per_batch: int = 1 << 20,
                  max_chain: int = 8, target: str = "T", frame: str = "pixel", tile: int = 8,
-                 alpha_z: float = 0.0) -> dict[int, PilotGuide]:
+                 alpha_z: float = 0.0, tile_normals: np.ndarray | None = None
+                 ) -> dict[int, PilotGuide]:
     """Guides of uniform depth ``d`` for each ``d`` in ``depths`` from one pilot of ``spl``
     stratified samples per leaf of the finest depth, plus ``bsdf_samples`` BSDF-sampled
     directions per pixel (they judge the selection probability only), for every pixel.
@@ -246,7 +186,8 @@ def pilot_guides(mi: Any, scene: Any, depths: list[int], spl: int, max_depth: in
     ``target``: "T" (what NEE does not sample well) or "L" (the full incident radiance).
     ``frame``: the square's frame, "pixel" or "vertex" (the pixel centre vertex's normal) or
     "tile" (the mean normal of ``tile`` x ``tile`` pixels, as the groundtruth stage stores).
-    ``alpha_z``: the shrinkage of ``choose_alpha`` (0: the plain argmin)."""
+    ``alpha_z``: the shrinkage of ``choose_alpha`` (0: the plain argmin). ``tile_normals``
+    (P, 3): the frame "tile"'s normal of each pixel, given (another method's tiles)."""
     import drjit as dr
 
     if target not in TARGETS or frame not in FRAMES:
@@ -271,7 +212,10 @@ def pilot_guides(mi: Any, scene: Any, depths: list[int], spl: int, max_depth: in
     w_rel = np.zeros(p_total)  # as the rMSE weighs the pixel (its own estimate as reference)
     groups = np.repeat([0, 1], [per_pixel, nb])
     normals = np.tile(np.array([0.0, 0.0, 1.0], np.float32), (p_total, 1))
-    tile_n = _tile_normals(mi, scene, seed, tile) if frame == "tile" else None
+    tile_n = None
+    if frame == "tile":
+        tile_n = (np.asarray(tile_normals, np.float32) if tile_normals is not None
+                  else _tile_normals(mi, scene, seed, tile))
     valid = np.zeros(p_total, bool)
     ctx = mi.BSDFContext()
     rays = 0

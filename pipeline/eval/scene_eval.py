@@ -24,6 +24,7 @@ from tqdm import tqdm
 from pipeline.errors import InputError
 from pipeline.eval.context import EvalContext
 from pipeline.eval.methods import Oracle, make_method
+from pipeline.manifest.method_names import LEARNED, parse_method_name
 from pipeline.manifest.schema import EvalConfig, RenderConfig
 from pipeline.seeds import uint32_seed
 
@@ -141,6 +142,12 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
     from pipeline.eval import comparison, metrics, report
 
     out = Path(out)
+    learned = [m for m in o.methods if parse_method_name(m).kind in LEARNED]
+    checkpoint = None
+    if learned:  # a bad checkpoint is an input error before anything is rendered
+        from pipeline.adaptive.checkpoint import load_checkpoint
+
+        checkpoint = load_checkpoint(o.checkpoint)
     mi, scene, ref, ref_result = scene_and_reference(spec, out, o, run, cache)
     ref_mean = ref.mean
     w, h = (int(x) for x in scene.sensors()[0].film().size())
@@ -148,9 +155,13 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
 
     pixel = _choose_pixel(mi, scene, seed)
     ec = EvalContext(mi, scene, depth, seed, pixel, o)
+    if checkpoint is not None:
+        ec.shared["checkpoint"] = checkpoint
     ec.pt_variance, ec.ref_luminance = metrics.luminance_variance(
         ref.stacked(), ref_result.spp / ref.count)
     methods = [make_method(m) for m in o.methods]
+    # ``oracle`` guides on the partition ``ours`` chose in the same repeat: it runs after it.
+    methods.sort(key=lambda m: m.name == "oracle")
     results, finals, tests, squares = [], {}, {}, {}
     budgets = sorted(float(b) for b in o.budgets)
     oracles = [m for m in methods if isinstance(m, Oracle)]
@@ -217,6 +228,11 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
                 metrics.unbiasedness_test(r, ref, b, o.test_alpha, luminance=lum,
                                           spp=spp if fl else None)
                 for b, lum, fl in metrics.parse_unbiasedness_configs(TEST_VARIANTS)}
+    adequacy = reference_adequacy(ref_result.rmse_estimate, results, budgets[-1])
+    if not adequacy["adequate"]:
+        import sys
+
+        print(f"{spec}: {adequacy['message']}", file=sys.stderr)
     rep = report.build_report(
         spec, ref_result, results, tests, resolution=(w, h), max_depth=depth, pixel=pixel,
         extra={"options": {"reference_spp": o.reference_spp, "seed": seed,
@@ -228,8 +244,39 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
                                      "gate": o.gate},
                            "test": {"block": o.test_block, "luminance": o.test_luminance,
                                     "floor": o.test_floor, "alpha": o.test_alpha}},
-               "oracle_gt_s": ec.oracle_s, "unbiasedness_variants": variants})
-    return report.write_report(out, rep, finals, ref_mean, squares, pixel)
+               "oracle_gt_s": ec.oracle_s, "unbiasedness_variants": variants,
+               "nee": o.nee, "reference_adequacy": adequacy})
+    written = report.write_report(out, rep, finals, ref_mean, squares, pixel)
+    if "ours:states" in ec.shared:
+        from pipeline.eval.report.partition import write_partition
+
+        write_partition(out / "ours_partition.png", ec.shared["ours:field"], pixel, ec.size,
+                        squares)
+    return written
+
+
+REFERENCE_SHARE = 0.1
+"""The reference's own rMSE may be at most this share of the smallest method error at the
+largest budget; above it, every method measures the reference's noise."""
+
+
+def reference_adequacy(ref_rmse: float, results: list[Any], budget: float) -> dict[str, Any]:
+    """Whether the reference is sized to the budgets: its rMSE estimate against
+    ``REFERENCE_SHARE`` of the smallest median rMSE at ``budget``, and the spp it would need
+    (the rMSE falls as 1 / sqrt(spp))."""
+    errs = [r.rmse for r in results if r.budget_s == budget and r.rmse > 0]
+    smallest = min(errs) if errs else 0.0
+    limit = REFERENCE_SHARE * smallest
+    ok = smallest == 0.0 or ref_rmse <= limit
+    factor = (ref_rmse / limit) ** 2 if limit > 0 else 1.0
+    out = {"adequate": bool(ok), "reference_rmse": ref_rmse, "smallest_method_rmse": smallest,
+           "share": REFERENCE_SHARE, "spp_factor_needed": factor}
+    if not ok:
+        out["message"] = (f"the reference is too noisy for these budgets: its rMSE "
+                          f"{ref_rmse:.3g} is above {REFERENCE_SHARE:g} x the smallest method "
+                          f"rMSE {smallest:.3g}; --reference-spp needs about {factor:.0f}x more "
+                          "(the rmse_excess column subtracts its noise)")
+    return out
 
 
 def _median_run(runs: list[Any]) -> Any:

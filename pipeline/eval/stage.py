@@ -18,9 +18,23 @@ from typing import Any
 
 from pipeline.errors import InputError
 from pipeline.manifest import Manifest
+from pipeline.manifest.method_names import LEARNED, parse_method_name
 from pipeline.render.scenes import BUILTIN
 from pipeline.runner import Stage, StageOutputs, Task, TaskContext
 from pipeline.storage import atomic_write_json, atomic_write_text
+
+
+def checkpoint_digest(folder: str | None) -> str:
+    """The sha256 of a learned checkpoint's files (None: the shipped one): its tasks rerun when
+    the weights change."""
+    from pipeline.adaptive.checkpoint import SHIPPED
+
+    root = Path(folder) if folder else SHIPPED
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.safetensors")):
+        h.update(f.relative_to(root).as_posix().encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def _task_id(name: str) -> str:
@@ -31,7 +45,7 @@ class EvalStage(Stage):
     name = "eval"
     depends_on = ("scenegen",)
     code_packages = ("pipeline.render", "pipeline.directions", "pipeline.storage",
-                     "pipeline.scenes")
+                     "pipeline.scenes", "pipeline.adaptive", "pipeline.networks")
     exclusive = True
 
     def dependencies(self, manifest: Manifest) -> tuple[str, ...]:
@@ -41,9 +55,12 @@ class EvalStage(Stage):
         return ("scenegen",) if generated else ()
 
     def section(self, manifest: Manifest) -> dict[str, Any]:
-        return {"seed": manifest.seed, "variant": manifest.render.variant,
-                "max_depth": manifest.eval.depth(manifest.render),
-                "eval": manifest.eval.model_dump(mode="json")}
+        out = {"seed": manifest.seed, "variant": manifest.render.variant,
+               "max_depth": manifest.eval.depth(manifest.render),
+               "eval": manifest.eval.model_dump(mode="json")}
+        if any(parse_method_name(m).kind in LEARNED for m in manifest.eval.methods):
+            out["checkpoint_sha256"] = checkpoint_digest(manifest.eval.checkpoint)
+        return out
 
     def tasks(self, manifest: Manifest, upstream: Mapping[str, StageOutputs]) -> list[Task]:
         scenes = upstream["scenegen"].tasks if "scenegen" in upstream else {}

@@ -1,6 +1,8 @@
 """The names of the evaluation's methods, as a manifest (or ``--methods``) lists them.
 
-``pt``, ``sdtree``, ``samples[-TOKEN...]`` and ``oracle-dD[-TOKEN...]`` (D in ``ORACLE_DEPTHS``).
+``pt``, ``sdtree``, ``samples[-TOKEN...]`` and ``oracle-dD[-TOKEN...]`` (D in ``ORACLE_DEPTHS``);
+the learned ones: ``ours`` (Algorithm 2 and the R-network), ``ours-r-only`` (the R-network on
+uniform blocks) and ``oracle`` (the GT field on the partition ``ours`` chose).
 A token changes how that method's per-pixel guide is made and used (``guide_token``). The
 grammar lives here, below the stages, so that checking a manifest does not import the
 evaluation; ``pipeline.eval.methods`` makes the methods from the parsed names.
@@ -13,6 +15,8 @@ from typing import Any
 
 METHODS = ("pt", "sdtree", "oracle-d1", "oracle-d2", "oracle-d3", "samples")
 """The methods an evaluation runs by default."""
+LEARNED = ("ours", "ours-r-only", "oracle")
+"""The methods of the trained networks (and the limit of ``ours``: ``oracle``)."""
 ORACLE_DEPTHS = (1, 2, 3)
 """The uniform partition depths an oracle can have."""
 TARGETS = ("T", "L")
@@ -51,7 +55,7 @@ class MethodName:
     """A parsed method name."""
 
     kind: str
-    """"pt", "sdtree", "samples" or "oracle"."""
+    """One of "pt", "sdtree", "samples", "oracle" (an ``oracle-dD``), or of ``LEARNED``."""
     depth: int | None = None
     """An oracle's partition depth."""
     tokens: tuple[str, ...] = ()
@@ -76,4 +80,6 @@ def parse_method_name(name: str) -> MethodName:
             return MethodName("oracle", int(depth), tuple(tokens))
     if name == "sdtree":
         return MethodName("sdtree")
+    if name in LEARNED:
+        return MethodName(name)
     raise ValueError(name)

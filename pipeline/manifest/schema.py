@@ -398,7 +398,18 @@ class EvalConfig(Section):
                                  description="Time budgets in seconds (error against time).")
     methods: list[str] = Field(
         ["pt", "sdtree", "oracle-d1", "oracle-d2", "oracle-d3", "samples"], min_length=1,
-        description="Methods (pipeline.eval.methods): pt, sdtree, oracle-d1..3, samples.")
+        description="Methods (pipeline.eval.methods): pt, sdtree, oracle-d1..3, samples, and "
+        "the learned ours, ours-r-only and oracle (the GT on the partition ours chose).")
+    nee: Literal["on", "off"] = Field("on", description="Next-event estimation in every method "
+                                      "(off: light is found by sampled directions only, the "
+                                      "paper's stress setting); the reference is the same.")
+    checkpoint: str | None = Field(None, description="The learned methods' checkpoint folder "
+                                   "(R- and Q-network, model card); None: the shipped one.")
+    ours_max_fraction: float = Field(0.25, gt=0, le=1, description="'ours' renders as pt, "
+                                     "without Algorithm 2, when Algorithm 2 is predicted to "
+                                     "take more than this share of the budget.")
+    r_only_spb: int = Field(16, ge=1, le=1024, description="'ours-r-only': samples per block "
+                            "of its uniform 4 x 4 blocks.")
     oracle_spl: int = Field(2, ge=1, le=64, description="Oracle pilot samples per depth-3 leaf.")
     samples_depth: int = Field(2, ge=1, le=3, description="'samples': uniform partition depth.")
     samples_spl: int = Field(2, ge=1, le=64, description="'samples': samples per block.")

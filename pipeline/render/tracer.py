@@ -24,6 +24,22 @@ import numpy as np
 
 from pipeline.seeds import uint32_seed
 
+JIT_ALIGNMENT = 64
+"""Bytes: Dr.Jit bakes the alignment of a buffer it reads from numpy into the kernel's loads
+(``align 64`` or ``align 1``), so one kernel fed unaligned views compiles anew on every call."""
+
+
+def aligned(a: np.ndarray, dtype: type = np.float32) -> np.ndarray:
+    """A C-contiguous copy of ``a`` whose data starts on a ``JIT_ALIGNMENT`` boundary: arrays
+    made from it hit Dr.Jit's kernel cache whatever buffer the values came from."""
+    a = np.asarray(a, dtype)
+    item = np.dtype(dtype).itemsize
+    raw = np.empty(a.size + JIT_ALIGNMENT // item, dtype)
+    skip = (-raw.ctypes.data % JIT_ALIGNMENT) // item
+    out = raw[skip:skip + a.size].reshape(a.shape)
+    out[...] = a
+    return out
+
 
 class IncidentRadianceTracer:
     """Traces L_i (RGB) in a scene; call after ``init_mitsuba``."""
@@ -69,9 +85,9 @@ class IncidentRadianceTracer:
     def _trace_batch(self, p: np.ndarray, n: np.ndarray, w: np.ndarray, seed: int) -> Any:
         """Channel-major (3, M) inputs -> evaluated Color3f of M incident radiance values."""
         mi = self._mi
-        pv = mi.Point3f(*(mi.Float(p[k]) for k in range(3)))
-        nv = mi.Vector3f(*(mi.Float(n[k]) for k in range(3)))
-        wv = mi.Vector3f(*(mi.Float(w[k]) for k in range(3)))
+        pv = mi.Point3f(*(mi.Float(aligned(p[k])) for k in range(3)))
+        nv = mi.Vector3f(*(mi.Float(aligned(n[k])) for k in range(3)))
+        wv = mi.Vector3f(*(mi.Float(aligned(w[k])) for k in range(3)))
         self.sampler.seed(seed, p.shape[1])
         radiance = self.radiance(pv, nv, wv, True, self.sampler)
         self._dr.eval(radiance)  # one kernel for all three channels, not one per channel read

@@ -111,3 +111,29 @@ def test_eval_scene_checks_the_scene_before_rendering(repo_root, tmp_path):
     assert str(scene) in lines[0] and "radiance" in lines[0] and "nan" in lines[0], r.stderr
     assert not cache.exists() or not any(cache.rglob("*"))  # no reference was rendered
     assert not (tmp_path / "o" / "report.json").exists()
+
+
+@pytest.mark.slow
+def test_eval_scene_runs_the_learned_methods_with_the_shipped_checkpoint(repo_root, tmp_path):
+    """``ours``, ``ours-r-only`` and ``oracle`` with NEE off: rows in the report, their guides
+    and ours's partition, the reference's adequacy; a bad checkpoint is one line, exit 2."""
+    out = tmp_path / "out"
+    args = ["eval-scene", "--scene", "cornell-box", "--out", str(out), "--budgets", "4",
+            "--width", "20", "--height", "20", "--reference-spp", "256", "--max-depth", "4",
+            "--cache", str(tmp_path / "cache"), "--repeats", "1", "--nee", "off",
+            "--ours-max-fraction", "1", "--no-progress"]
+    r = _cli(repo_root, *args, "--methods", "pt,oracle,ours,ours-r-only")
+    assert r.returncode == 0, r.stderr
+    rep = json.loads((out / "report.json").read_text())
+    assert list(rep["methods"]) == ["pt", "ours", "ours-r-only", "oracle"]  # oracle after ours
+    assert rep["nee"] == "off" and "adequate" in rep["reference_adequacy"]
+    ours = rep["methods"]["ours"][0]
+    assert ours["learned"]["steps"] > 0 and ours["gate"] in ("guided", "path")
+    assert rep["methods"]["oracle"][0]["partition_of"] == "ours"
+    for f in ["ours_partition.png", "guides/ours.png", "guides/oracle.png", "errors/ours.png"]:
+        assert (out / f).is_file(), f
+    assert "| ours |" in (out / "report.md").read_text()
+    r = _cli(repo_root, *args, "--methods", "pt,ours", "--checkpoint", str(tmp_path / "none"))
+    assert r.returncode == 2
+    lines = [x for x in r.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and "q.safetensors" in lines[0], r.stderr

@@ -169,3 +169,28 @@ def test_degenerate_guides_finite_and_unbiased(mi, guided):
         zs.append(_block_z(imgs, ref))
     z = np.stack(zs)
     assert _passes(z, z.size), np.abs(z).max(axis=1)
+
+
+@pytest.mark.parametrize("kind", ["cornell", "biglight"])
+def test_no_nee_unbiased_against_path(mi, guided, kind):
+    """NEE off (every light found by sampled directions, full emission): the same block means
+    as path with NEE, unguided and with a bad guide."""
+    scene = _scene(mi, kind)
+    ref = _renders(mi, scene, mi.load_dict({"type": "path", "max_depth": DEPTH}), 1000)
+    integrator = mi.load_dict({"type": "guided", "max_depth": DEPTH, "nee": False})
+    assert "nee = False" in str(integrator)
+    zs = [_block_z(_renders(mi, scene, integrator, 6000), ref)]
+    integrator.set_guide(_bad_guide(guided, 11))
+    zs.append(_block_z(_renders(mi, scene, integrator, 6100), ref))
+    z = np.stack(zs)
+    assert _passes(z, z.size), np.abs(z).max(axis=1)
+
+
+def test_no_nee_is_noisier_on_a_small_light(mi, guided):
+    """The switch does something: without NEE the Cornell light is found by BSDF samples only,
+    and the per-render variance grows (about 2x at these seeds)."""
+    scene = _scene(mi, "cornell")
+    on = _renders(mi, scene, mi.load_dict({"type": "guided", "max_depth": DEPTH}), 7000, 8, 64)
+    off = _renders(mi, scene, mi.load_dict({"type": "guided", "max_depth": DEPTH, "nee": False}),
+                   7100, 8, 64)
+    assert off.var(0).mean() > 1.5 * on.var(0).mean()

@@ -143,11 +143,9 @@ class SDTreeMethod(Method):
         self._guide: SDTreeGuideDr | None = None
 
     def run(self, ec: EvalContext, budget_s: float, seed: int, on_round=None) -> BudgetRun:
-        from pipeline.render.guided.integrator import guided_integrator
-
         mi = ec.mi
         t_start = time.perf_counter()
-        integrator = guided_integrator(ec.max_depth)
+        integrator = ec.guided_integrator(None)
         integrator.guide_depth = self.guide_depth
         tree = SDTree.from_scene(ec.scene, c=self.c, rho=self.rho,
                                  max_dir_depth=self.max_dir_depth,

@@ -22,7 +22,10 @@ shading surface has ``f = 0``: weight 0. Since BSDF sampling is chosen with prob
 Next-event estimation runs at every vertex with a smooth BSDF, with the power heuristic
 (as Mitsuba's ``path``): ``w_nee = p_light^2 / (p_light^2 + p_dir^2)`` and an emitter hit by a
 sampled direction gets ``p_dir^2 / (p_dir^2 + p_light^2)``, where ``p_dir`` is ``p_mix`` at the
-guided vertex and ``p_bsdf`` elsewhere. Deeper vertices are ordinary path tracing. Russian
+guided vertex and ``p_bsdf`` elsewhere. Deeper vertices are ordinary path tracing. With
+the ``nee`` property False (``<boolean name="nee" value="false"/>``) there is no next-event
+estimation: a sampled direction that hits an emitter gets its full emission (MIS weight 1), the
+paper's stress setting. Russian
 roulette, ``max_depth`` (-1: infinite; 1: emitters seen directly only) and ``rr_depth`` follow
 Mitsuba's ``path`` exactly. Without a guide, or with alpha = 0, this is ``path`` in expectation.
 
@@ -104,6 +107,8 @@ def _integrator_class() -> type:
             (0: every vertex). Deep vertices carry little of the pixel but cost as much."""
             self.records: dict[str, Any] | None = None
             self._call: dict[str, Any] = {}
+            self.nee = bool(props.get("nee", True))
+            """False: no next-event estimation (emitters are found by sampled directions only)."""
 
         def set_guide(self, guide: DirectionGuide | None) -> None:
             """Use ``guide`` in the following renders (None: plain path tracing)."""
@@ -115,7 +120,7 @@ def _integrator_class() -> type:
 
         def to_string(self) -> str:
             return (f"GuidedIntegrator[max_depth = {self.max_depth}, rr_depth = {self.rr_depth}, "
-                    f"guide = {self._guide is not None}]")
+                    f"nee = {self.nee}, guide = {self._guide is not None}]")
 
         def sample_rays(self, scene: Any, sensor: Any, sampler: Any) -> Any:
             ray, weight, pos = super().sample_rays(scene, sensor, sampler)
@@ -252,8 +257,11 @@ def _integrator_class() -> type:
 
             # ---- emitter hit by the previous sampled direction (MIS with NEE) ----
             ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
-            em_pdf = scene.pdf_emitter_direction(prev_si, ds, active & ~prev_delta)
-            mis = _mis_weight(prev_pdf, em_pdf)
+            if self.nee:
+                em_pdf = scene.pdf_emitter_direction(prev_si, ds, active & ~prev_delta)
+                mis = _mis_weight(prev_pdf, em_pdf)
+            else:
+                mis = mi.Float(1.0)
             L = L + beta * mis * ds.emitter.eval(si, active & (prev_pdf > 0))
 
             active_next = active & (depth + 1 < self.max_depth) & si.is_valid()
@@ -281,7 +289,7 @@ def _integrator_class() -> type:
                 g_here = where & (a_here > 0.0)
 
             # ---- next-event estimation ----
-            active_em = active_next & smooth
+            active_em = active_next & smooth & self.nee
             ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), True,
                                                            active_em)
             active_em &= ds.pdf != 0.0
@@ -394,11 +402,12 @@ def register() -> None:
     _REGISTERED.add(variant)
 
 
-def guided_integrator(max_depth: int, guide: DirectionGuide | None = None) -> Any:
+def guided_integrator(max_depth: int, guide: DirectionGuide | None = None,
+                      nee: bool = True) -> Any:
     """A ``guided`` integrator at ``max_depth`` (registered first), guiding with ``guide``
-    (None: plain path tracing until ``set_guide``)."""
+    (None: plain path tracing until ``set_guide``); ``nee`` False: no next-event estimation."""
     register()
-    integrator = mi.load_dict({"type": NAME, "max_depth": int(max_depth)})
+    integrator = mi.load_dict({"type": NAME, "max_depth": int(max_depth), "nee": bool(nee)})
     integrator.set_guide(guide)
     return integrator
 

@@ -1,0 +1,39 @@
+# The learned method against the baselines at equal time, everything counted (NEE on): the four
+# shared legacy scenes (../shared/scenes beside the repository) and the narrow-opening scenes of
+# indirect.yaml. learned-nee-off.yaml is the same with NEE off. The checkpoint is the shipped one
+# (pipeline/models/cpu). Fields are documented in pipeline/manifest/schema.py.
+name: learned
+seed: 11
+
+render:
+  variant: llvm_ad_rgb
+  max_depth: 8
+
+scenegen:                   # the narrow-opening scenes, unrandomized
+  image_width: 64
+  image_height: 64
+  preview_spp: 16
+  scenes:
+    - {base: slit-room, variants: 0}
+    - {base: half-open-door, variants: 0}
+    - {base: sunlit-opening, variants: 0}
+
+groundtruth:
+  splits:
+    test: [slit-room, half-open-door, sunlit-opening]
+
+eval:
+  scenes:
+    - ../../shared/scenes/veach-lamp/scene.xml
+    - ../../shared/scenes/torus/scene.xml
+    - ../../shared/scenes/sponza/scene.xml
+    - ../../shared/scenes/living-room/scene.xml
+    - slit-room.base
+    - half-open-door.base
+    - sunlit-opening.base
+  width: 32
+  reference_spp: 131072
+  budgets: [6, 20]
+  repeats: 2
+  methods: [pt, sdtree, ours, ours-r-only, oracle]
+  nee: "on"

@@ -1,0 +1,221 @@
+"""The learned method's checkpoint: an R-network, a Q-network and the settings they were trained
+under, in one folder with a model card (DESIGN.md sections 5-7).
+
+A checkpoint folder holds ``q.safetensors`` (the Q-network, its metadata naming the limits and
+the stop rule), ``r/weights.safetensors`` (the R-network), ``card.json`` (what a render needs:
+the tile size and the feature samples of the G maps; and what a reader needs: the data, the
+steps, the validation and test numbers, the command) and ``MODEL_CARD.md``. ``ship`` makes one
+from a pipeline run (``python -m pipeline ship-checkpoint``); the project ships the one of
+``manifests/cpu.yaml`` in ``pipeline/models/cpu``, the default of every learned method.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pipeline.errors import InputError
+
+SHIPPED = Path(__file__).resolve().parent.parent / "models" / "cpu"
+"""The checkpoint the project ships (trained on ``manifests/cpu.yaml``)."""
+Q_FILE = "q.safetensors"
+R_FOLDER = "r"
+CARD = "card.json"
+
+
+@dataclass
+class LearnedCheckpoint:
+    """A loaded checkpoint: the networks and the settings a render needs."""
+
+    folder: Path
+    qmodel: Any
+    """``adaptive.algorithm2.QModel``."""
+    rmodel: Any
+    """``adaptive.reconstruct.RModel``."""
+    limits: Any
+    """``adaptive.state.Limits``."""
+    stop_fraction: float
+    initial_depth: int
+    tile: int
+    feature_spp: int
+    max_chain: int
+    card: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def seconds_per_pixel(self) -> float:
+        """The learned method's measured preprocessing (Algorithm 2, the selection
+        probability, the gate) per film pixel on the machine of the card: a first guess of its
+        time before it has run on a scene."""
+        return float(self.card.get("seconds_per_pixel", 8e-3))
+
+
+def load_checkpoint(folder: str | Path | None = None, device: str = "cpu") -> LearnedCheckpoint:
+    """The checkpoint in ``folder`` (None: the shipped one); InputError naming what is missing."""
+    from pipeline.adaptive.algorithm2 import QModel
+    from pipeline.adaptive.reconstruct import RModel
+    from pipeline.adaptive.state import Limits
+    from pipeline.networks.inputs import Normalization
+    from pipeline.networks.qnet import load_q
+
+    folder = SHIPPED if folder is None else Path(folder)
+    for need in (Q_FILE, CARD, f"{R_FOLDER}/weights.safetensors"):
+        if not (folder / need).is_file():
+            raise InputError(f"{folder}: no {need} (expected a checkpoint folder, "
+                             f"python -m pipeline ship-checkpoint)")
+    card = json.loads((folder / CARD).read_text())
+    qnet, qmeta = load_q(folder / Q_FILE, device)
+    lim = qmeta["limits"]
+    return LearnedCheckpoint(
+        folder, QModel(qnet, Normalization.from_json(qmeta["normalization"]), device),
+        RModel.load(folder / R_FOLDER, device),
+        Limits(int(lim["max_depth"]), int(lim["max_spb"]), int(lim["max_actions"])),
+        float(qmeta["stop_fraction"]), int(qmeta.get("initial_depth", 1)),
+        int(card["tile_size"]), int(card["feature_spp"]), int(card.get("max_chain", 8)), card)
+
+
+def _task(run: Path, stage: str, name: str) -> Path:
+    index = run / stage / "index.json"
+    if not index.is_file():
+        raise InputError(f"{run}: no {stage}/index.json (run the {stage} stage first)")
+    tasks = json.loads(index.read_text())["tasks"]
+    if name not in tasks:
+        raise InputError(f"{index}: no task {name!r}")
+    return index.parent / tasks[name]
+
+
+def _last(xs: Any) -> Any:
+    return xs[-1] if isinstance(xs, list) and xs else xs
+
+
+def _with_raw(rm: dict[str, Any]) -> list[dict[str, Any]]:
+    """The R-network's test errors per (spb, depth), with the raw sample means' beside."""
+    raw = {(e["spb"], e["depth"]): e for e in rm.get("raw", {}).get("errors", [])}
+    out = []
+    for e in rm.get("network", {}).get("errors", []):
+        r = raw.get((e["spb"], e["depth"]), {})
+        out.append({**e, "raw_block_rmse": r.get("block_rmse")})
+    return out
+
+
+def _parameters(path: Path) -> int:
+    from safetensors import safe_open
+
+    with safe_open(str(path), framework="pt") as f:
+        return int(sum(f.get_tensor(k).numel() for k in f.keys()))
+
+
+def ship(run: str | Path, out: str | Path, command: str,
+         seconds_per_pixel: float | None = None) -> dict[str, Any]:
+    """Copy the R- and Q-network of pipeline run ``run`` into checkpoint folder ``out`` with
+    its model card; returns the card."""
+    import shutil
+
+    import yaml
+
+    from pipeline.storage.atomic import atomic_write_text
+
+    run, out = Path(run), Path(out)
+    resolved = run / "manifest.resolved.yaml"
+    if not resolved.is_file():
+        raise InputError(f"{run}: no manifest.resolved.yaml (not a pipeline run folder)")
+    manifest = yaml.safe_load(resolved.read_text())
+    q_task = _task(run, "train_q", "q")
+    q_inputs = json.loads((q_task / "task.json").read_text())["inputs"]
+    r_task = _task(run, "train_r", q_inputs["r_network"])
+    r_inputs = json.loads((r_task / "task.json").read_text()).get("inputs", {})
+    qm = json.loads((q_task / "metrics.json").read_text())
+    rm = json.loads((r_task / "metrics.json").read_text())
+    (out / R_FOLDER).mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(q_task / Q_FILE, out / Q_FILE)
+    shutil.copyfile(r_task / "weights.safetensors", out / R_FOLDER / "weights.safetensors")
+    files = [out / Q_FILE, out / R_FOLDER / "weights.safetensors"]
+    gt = manifest["groundtruth"]
+    fig10 = qm.get("fig10", {}).get("partitions", {})
+    card = {
+        "trained_on": {"manifest": manifest.get("name"),
+                       "manifest_sha256": hashlib.sha256(resolved.read_bytes()).hexdigest()[:16],
+                       "r_task": r_task.name, "q_task": q_task.name,
+                       "r_crops": {k: len(r_inputs.get(k, [])) or rm.get(f"{k}_crops")
+                                   for k in ("train", "validation", "test")},
+                       "q_crops": {"train": len(q_inputs["train"]),
+                                   "test": len(q_inputs["test"])},
+                       "base_scenes": sorted({s["base"] for s in manifest["scenegen"]["scenes"]})},
+        "size": {"bytes": int(sum(f.stat().st_size for f in files)),
+                 "r_parameters": _parameters(files[1]), "q_parameters": _parameters(files[0])},
+        "steps": {"r_adam_steps": rm.get("steps"),
+                  "q_pretrain_steps": _last(qm.get("pretrain", {}).get("steps")),
+                  "q_finetune": {k: v for k, v in qm.get("finetune", {}).items()
+                                 if not isinstance(v, list)}},
+        "validation": {"r_validation_loss": rm.get("validation_loss")},
+        "test": {"r_block_rmse": _with_raw(rm),
+                 "q_fig10": {k: {"field_error": v.get("field_error"),
+                                 "second_moment": v.get("second_moment"),
+                                 "samples_per_pixel": v.get("samples_per_pixel")}
+                             for k, v in fig10.items()},
+                 "q_ranking": qm.get("ranking")},
+        "tile_size": int(manifest["hierarchy"]["tile_size"]),
+        "feature_spp": int(gt["feature_spp"]),
+        "max_chain": int(gt.get("max_chain", 8)),
+        "max_depth": int(manifest["render"]["max_depth"]),
+        "command": command,
+    }
+    if seconds_per_pixel is not None:
+        card["seconds_per_pixel"] = float(seconds_per_pixel)
+    atomic_write_text(out / CARD, json.dumps(card, indent=1, sort_keys=True) + "\n")
+    atomic_write_text(out / "MODEL_CARD.md", card_markdown(card))
+    return card
+
+
+def _g(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3g}"
+
+
+def card_markdown(card: dict[str, Any]) -> str:
+    """The model card as Markdown."""
+    t, s, st = card["trained_on"], card["size"], card["steps"]
+    lines = [f"# Learned path guiding checkpoint ({t['manifest']})", "",
+             "An R-network (image-direction CNN, paper section 5) and a Q-network (section 6), "
+             "trained by this pipeline.", "",
+             f"- Made by: `{card['command']}`",
+             f"- Manifest: `{t['manifest']}`, sha256 of its resolved form `{t['manifest_sha256']}`",
+             f"- Tasks: train_r `{t['r_task']}`, train_q `{t['q_task']}`",
+             f"- Base scenes: {', '.join(t['base_scenes'])}",
+             f"- R-network crops: {t['r_crops']}; Q-network crops: {t['q_crops']}",
+             f"- Size: {s['bytes'] / 1e6:.2f} MB; {s['r_parameters']:,} R-network and "
+             f"{s['q_parameters']:,} Q-network parameters",
+             f"- Steps: {st['r_adam_steps']} Adam steps (R); {st['q_pretrain_steps']} "
+             f"pre-training steps and {st['q_finetune'].get('episodes')} episodes "
+             f"({st['q_finetune'].get('actions')} actions) of deep Q-learning (Q)",
+             f"- Render settings: tiles of {card['tile_size']} px, {card['feature_spp']} feature "
+             f"samples a pixel, trained at path depth {card['max_depth']}", "",
+             "## Validation and test", "",
+             f"- R-network validation loss: {card['validation']['r_validation_loss']}", ""]
+    errs = card["test"].get("r_block_rmse") or []
+    if errs:
+        lines += ["R-network, test split, block rMSE (relative) by samples per block and "
+                  "depth, against the raw sample means:", "",
+                  "| spb | depth | network | raw means | irradiance rMSE |",
+                  "|---|---|---|---|---|"]
+        lines += [f"| {e['spb']} | {e['depth']} | {e['block_rmse']:.3g} | "
+                  f"{_g(e['raw_block_rmse'])} | {e['irradiance_rmse']:.3g} |" for e in errs]
+        lines.append("")
+    fig = card["test"].get("q_fig10") or {}
+    if fig:
+        lines += ["Q-network, test split, Fig. 10 partitions (lower is better):", "",
+                  "| partition | samples / pixel | field error | second moment |",
+                  "|---|---|---|---|"]
+        lines += [f"| {k} | {v['samples_per_pixel']:.0f} | {v['field_error']:.3g} | "
+                  f"{v['second_moment']:.3g} |" for k, v in fig.items()]
+        lines.append("")
+    rank = card["test"].get("q_ranking")
+    if rank:
+        lines += [f"Q-network held-out action ranking: {json.dumps(rank)}", ""]
+    if "seconds_per_pixel" in card:
+        lines += [f"Preprocessing of `ours` (Algorithm 2, the selection probability, the gate) "
+                  f"measured when shipped: {card['seconds_per_pixel'] * 1e6:.0f} s per megapixel"
+                  " of film (the median of torus, veach-lamp and living-room at 40-48 px wide, "
+                  "2-core CPU; each scene then uses its own measured figure).", ""]
+    return "\n".join(lines)

@@ -1,0 +1,194 @@
+"""From Algorithm 2's reconstruction to a per-pixel guide of a film (paper section 7; DESIGN.md
+section 7).
+
+Each tile's hierarchy and its pixels' reconstructed leaf values (luminance, clipped at 0) are
+painted onto the finest uniform grid (depth ``Limits.max_depth``: piecewise constant on the
+leaves, so the guide is exactly the learned field), in the tile's frame. The selection
+probability of each pixel comes from ``directions.selection.choose_alpha`` on moments estimated
+at the pixel centre's vertex from a few BSDF-sampled and guide-sampled directions, with the
+learned field as the incident radiance (``field_alpha``): no ray is traced beyond the first
+vertex, so it costs what a camera ray costs. The estimate trusts the field; the evaluation's
+gate checks the promise against measured probes.
+
+``partition_values`` puts any finest-grid field (e.g. the GT) on the same partition: the oracle
+of the learned method.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pipeline.adaptive.film import FilmTiles
+from pipeline.adaptive.state import TileState
+from pipeline.directions import blocks as B
+from pipeline.directions.guiding import DEFAULT_FLOOR
+from pipeline.directions.hierarchy import Hierarchy
+from pipeline.imaging import LUMINANCE
+
+
+@dataclass
+class LearnedField:
+    """A per-pixel field of a film on each tile's hierarchy, as a finest-grid guide."""
+
+    depth: int
+    """The finest depth: ``values`` has 4^depth x 4^depth cells a pixel."""
+    values: np.ndarray
+    """(N, cells) float64 leaf values painted on the finest grid (``Hierarchy.uniform(depth)``
+    leaf order), N = film pixels; 0 where invalid."""
+    valid: np.ndarray
+    """(N,) bool."""
+    normals: np.ndarray
+    """(N, 3) float32 the frame of each pixel's square: its tile's normal."""
+    leaf_maps: list[np.ndarray]
+    """Per tile: (m, m) int64 the leaf index (the state's leaf order) of each finest cell."""
+    tile_of_pixel: np.ndarray
+    """(N,) int64 (-1: none)."""
+    samples: np.ndarray
+    """(N,) the samples Algorithm 2 (or the uniform sampler) drew at each pixel."""
+    leaves: np.ndarray
+    """(T,) leaves per tile."""
+
+
+def leaf_map(state: TileState, depth: int) -> np.ndarray:
+    """(m, m) the index of the leaf (``state.leaf_keys()`` order) covering each cell of the
+    uniform depth-``depth`` grid."""
+    m = int(B.blocks_per_axis(depth))
+    out = np.full((m, m), -1, np.int64)
+    d, iu, iv = B.unpack_key(state.leaf_keys())
+    for j, (dj, uj, vj) in enumerate(zip(d.tolist(), iu.tolist(), iv.tolist(), strict=True)):
+        s = m // int(B.blocks_per_axis(dj))
+        out[uj * s:(uj + 1) * s, vj * s:(vj + 1) * s] = j
+    return out
+
+
+def learned_field(ft: FilmTiles, states: list[TileState], reconstruction: list[np.ndarray],
+                  depth: int) -> LearnedField:
+    """The guide of a film from each tile's state and its (P, L, 3) reconstructed leaves."""
+    ti = ft.inputs
+    n = ft.width * ft.height
+    h = Hierarchy.uniform(depth)
+    _, hu, hv = h.leaves
+    values = np.zeros((n, h.n_leaves))
+    maps = []
+    tile_of = np.full(n, -1, np.int64)
+    samples = np.zeros(n)
+    for t, (st, rec) in enumerate(zip(states, reconstruction, strict=True)):
+        lmap = leaf_map(st, depth)
+        maps.append(lmap)
+        lum = np.maximum(np.nan_to_num(rec.astype(np.float64) @ LUMINANCE, nan=0.0,
+                                       posinf=0.0, neginf=0.0), 0.0)  # (P, L)
+        ok = ft.film_index[t] >= 0
+        rows = ft.film_index[t][ok]
+        values[rows] = lum[ok][:, lmap[hu, hv]]
+        tile_of[rows] = t
+        samples[rows] = st.samples[ok]
+    valid = np.zeros(n, bool)
+    valid[ft.film_index[ft.film_index >= 0]] = ti.valid[ft.film_index >= 0]
+    values[~valid] = 0.0
+    normals = np.tile(np.array([0.0, 0.0, 1.0], np.float32), (n, 1))
+    normals[tile_of >= 0] = ti.frames[tile_of[tile_of >= 0]]
+    return LearnedField(depth, values, valid, normals, maps, tile_of, samples,
+                        np.array([st.leaf_keys().size for st in states]))
+
+
+def partition_values(field: LearnedField, fine: np.ndarray) -> np.ndarray:
+    """(N, cells) ``fine`` (N, cells, same grid) averaged over each leaf of the field's
+    partition (cells have equal area), painted back on the grid."""
+    h = Hierarchy.uniform(field.depth)
+    _, hu, hv = h.leaves
+    out = np.zeros_like(fine, dtype=np.float64)
+    for t, lmap in enumerate(field.leaf_maps):
+        rows = np.flatnonzero(field.tile_of_pixel == t)
+        if rows.size == 0:
+            continue
+        cell_leaf = lmap[hu, hv]  # (cells,)
+        n_leaves = int(cell_leaf.max()) + 1
+        onehot = np.zeros((cell_leaf.size, n_leaves))
+        onehot[np.arange(cell_leaf.size), cell_leaf] = 1.0
+        means = (fine[rows].astype(np.float64) @ onehot) / onehot.sum(0)
+        out[rows] = means[:, cell_leaf]
+    return out
+
+
+@dataclass
+class FieldAlpha:
+    """Per pixel: the selection probability and the moments it was chosen from."""
+
+    alpha: np.ndarray
+    var_bsdf: np.ndarray
+    var_guided: np.ndarray
+    gain: np.ndarray
+
+
+def field_alpha(mi: Any, scene: Any, values: np.ndarray, depth: int, normals: np.ndarray,
+                valid: np.ndarray, alpha_max: float, seed: int, n_bsdf: int = 16,
+                n_guide: int = 16, floor: float = DEFAULT_FLOOR,
+                max_chain: int = 8) -> FieldAlpha:
+    """The per-pixel selection probability of the guide ``values`` (see the module docstring):
+    ``n_bsdf`` BSDF-sampled and ``n_guide`` guide-sampled directions a pixel at its centre's
+    first vertex, the field's value along each as its incident radiance."""
+    import drjit as dr
+
+    from pipeline.directions.guiding_dr import LeafDistributionDr
+    from pipeline.directions.selection import choose_alpha
+    from pipeline.directions.square import local_to_square
+    from pipeline.render.firsthit import first_vertex
+    from pipeline.render.guided.pixel import PixelGuide
+
+    width, height = (int(x) for x in scene.sensors()[0].film().size())
+    n = width * height
+    k = n_bsdf + n_guide
+    h = Hierarchy.uniform(depth)
+    dist = LeafDistributionDr.from_values(h, values, floor)
+    guide = PixelGuide.from_numpy(dist, normals, 1.0, width, height)
+    m = int(B.blocks_per_axis(depth))
+    lane_pix = np.repeat(np.arange(n), k)
+    lanes = n * k
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(seed, lanes)
+    fuv = mi.Point2f(mi.Float(((lane_pix % width) + 0.5) / width),
+                     mi.Float(((lane_pix // width) + 0.5) / height))
+    fv = first_vertex(mi, scene, fuv, sampler, max_chain)
+    si, ok = fv.si, fv.found
+    bsdf = si.bsdf()
+    ctx = mi.BSDFContext()
+    pixel = mi.UInt32(lane_pix.astype(np.uint32))
+    is_guide = mi.Bool(np.tile(np.arange(k) >= n_bsdf, n))
+    gctx = guide.at(si, pixel, ok)
+    bs, bw = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(), ok)
+    wo_b = si.to_world(bs.wo)
+    wo_g = guide.sample(gctx, sampler.next_1d(), sampler.next_2d(), ok & is_guide)
+    wo = dr.select(is_guide, wo_g, wo_b)
+    delta = ~is_guide & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+    f, p_b = bsdf.eval_pdf(ctx, si, si.to_local(wo), ok & ~delta)
+    p_g = guide.pdf(gctx, wo, ok)
+    local = mi.Frame3f(dr.gather(mi.Vector3f, guide.normals, pixel)).to_local(wo)
+    u, v, in_sq = local_to_square(local.x, local.y, local.z)
+    dr.eval(f, p_b, p_g, u, v, in_sq, bw, delta, ok)
+    lum = LUMINANCE.astype(np.float64)
+    f_l = np.stack([np.asarray(f[c], np.float64) for c in range(3)], -1) @ lum
+    w_l = np.stack([np.asarray(bw[c], np.float64) for c in range(3)], -1) @ lum
+    cu = np.clip((np.asarray(u) * m).astype(np.int64), 0, m - 1)
+    cv = np.clip((np.asarray(v) * m).astype(np.int64), 0, m - 1)
+    grid = np.full((m, m), -1, np.int64)
+    _, hu, hv = h.leaves
+    grid[hu, hv] = np.arange(h.n_leaves)
+    radiance = np.where(np.asarray(in_sq), values[lane_pix, grid[cu, cv]], 0.0)
+    found = np.asarray(ok).astype(bool)
+    dl = np.asarray(delta).astype(bool) & found
+    g = np.where(found & ~dl, np.maximum(f_l, 0.0) * radiance, 0.0).reshape(n, k)
+    pb = np.nan_to_num(np.asarray(p_b, np.float64)).reshape(n, k)
+    pg = np.nan_to_num(np.asarray(p_g, np.float64)).reshape(n, k)
+    denom = n_guide * pg + n_bsdf * pb
+    d2 = np.where(dl, np.square(w_l * radiance), 0.0).reshape(n, k)[:, :n_bsdf].mean(1)
+    groups = np.repeat([0, 1], [n_bsdf, n_guide])
+    choice = choose_alpha(g, denom, pb, pg, alpha_max, d2, groups=groups)
+    use = valid & found.reshape(n, k)[:, 0]
+    mu2 = np.square(choice.mean)
+    return FieldAlpha(np.where(use, choice.alpha, 0.0).astype(np.float32),
+                      np.where(use, np.maximum(choice.m2_0 - mu2, 0.0), 0.0),
+                      np.where(use, np.maximum(choice.m2 - mu2, 0.0), 0.0),
+                      np.where(use, choice.gain, 1.0))

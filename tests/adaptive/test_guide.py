@@ -1,0 +1,91 @@
+"""The learned field as a guide: leaves painted on the finest grid, the GT on the same
+partition, the selection probability from the field."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.adaptive.guide import leaf_map
+from pipeline.adaptive.state import Limits, TileState
+from pipeline.directions import blocks as B
+from pipeline.directions.hierarchy import Hierarchy
+
+
+def _state(refine: list[tuple[int, int, int]]) -> TileState:
+    st = TileState(0, 4, np.ones(4, bool), Limits(3, 16, 40))
+    st.hierarchy = Hierarchy.uniform(1)
+    for d, u, v in refine:
+        st.hierarchy.refine(d, u, v)
+    return st
+
+
+def test_leaf_map_covers_each_cell_with_its_leaf():
+    st = _state([(1, 0, 0), (2, 1, 2)])
+    m = leaf_map(st, 3)
+    keys = st.leaf_keys()
+    assert m.shape == (64, 64) and m.min() == 0 and m.max() == len(keys) - 1
+    d, iu, iv = B.unpack_key(keys)
+    area = np.bincount(m.ravel(), minlength=len(keys)) / 64**2
+    assert np.allclose(area, B.block_area(d))  # each leaf covers exactly its block
+    j = int(np.flatnonzero((d == 3) & (iu == 4) & (iv == 8))[0])
+    assert m[4, 8] == j
+
+
+def test_partition_values_average_over_leaves():
+    from pipeline.adaptive.guide import LearnedField, partition_values
+
+    st = _state([(1, 3, 3)])
+    lmap = leaf_map(st, 3)
+    rng = np.random.default_rng(0)
+    fine = rng.random((2, 4096))
+    field = LearnedField(3, np.zeros((2, 4096)), np.ones(2, bool), np.zeros((2, 3)), [lmap],
+                         np.zeros(2, np.int64), np.zeros(2), np.array([len(st.leaf_keys())]))
+    out = partition_values(field, fine)
+    _, hu, hv = Hierarchy.uniform(3).leaves
+    cell_leaf = lmap[hu, hv]
+    for j in range(cell_leaf.max() + 1):
+        cells = cell_leaf == j
+        assert np.allclose(out[:, cells], fine[:, cells].mean(1, keepdims=True))
+    assert np.isclose(out.mean(), fine.mean())  # leaves of equal-area cells keep the integral
+
+
+def test_field_alpha_bounds_and_invalid_pixels(mi):
+    from pipeline.adaptive.guide import field_alpha
+    from tests.render.cornell import cornell
+
+    scene = cornell(mi, "glossy", 12)
+    n = 144
+    rng = np.random.default_rng(1)
+    values = rng.exponential(size=(n, 4096))
+    valid = np.ones(n, bool)
+    valid[:10] = False
+    normals = np.tile([0.0, 0.0, 1.0], (n, 1)).astype(np.float32)
+    a = field_alpha(mi, scene, values, 3, normals, valid, 0.5, seed=2, n_bsdf=8, n_guide=8)
+    assert a.alpha.shape == (n,) and np.all(a.alpha[:10] == 0)
+    assert np.all((a.alpha >= 0) & (a.alpha <= 0.5))
+    assert np.all(np.isfinite(a.var_bsdf)) and np.all(a.var_guided >= 0)
+
+
+@pytest.mark.parametrize("bad", ["missing", "empty"])
+def test_a_bad_checkpoint_folder_is_an_input_error(tmp_path, bad):
+    from pipeline.adaptive.checkpoint import load_checkpoint
+    from pipeline.errors import InputError
+
+    folder = tmp_path / "none" if bad == "missing" else tmp_path
+    with pytest.raises(InputError, match="q.safetensors"):
+        load_checkpoint(folder)
+
+
+def test_the_shipped_checkpoint_loads_with_its_card():
+    from pipeline.adaptive.checkpoint import SHIPPED, load_checkpoint
+
+    ck = load_checkpoint()
+    assert ck.folder == SHIPPED and (SHIPPED / "MODEL_CARD.md").is_file()
+    card = ck.card
+    assert card["size"]["bytes"] < 5e6 and card["tile_size"] == ck.tile
+    for key in ("manifest_sha256", "r_task", "q_task", "r_crops", "q_crops"):
+        assert card["trained_on"][key]
+    assert card["steps"]["r_adam_steps"] > 0 and card["steps"]["q_pretrain_steps"] > 0
+    assert card["command"].startswith("python -m pipeline ship-checkpoint")
+    assert ck.limits.max_depth >= 1 and ck.seconds_per_pixel > 0

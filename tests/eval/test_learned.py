@@ -1,0 +1,94 @@
+"""The learned methods of the evaluation: ``ours`` runs Algorithm 2 or gets out of the way,
+``ours-r-only`` uses uniform blocks, ``oracle`` puts the GT on ours's partition."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.manifest.schema import EvalConfig
+
+
+@pytest.fixture(scope="module")
+def ctx(mi):
+    from pipeline.eval.context import EvalContext
+    from tests.render.cornell import cornell
+
+    scene = cornell(mi, "cornell", 20)
+
+    def make(**kw):
+        return EvalContext(mi, scene, 5, 0, (10, 10), EvalConfig(**kw))
+
+    return make
+
+
+@pytest.mark.slow
+def test_ours_runs_algorithm2_and_counts_it(ctx):
+    from pipeline.eval.learned import Ours
+
+    ec = ctx(ours_max_fraction=1.0, gate=False)
+    run = Ours().run(ec, 6.0, seed=1)
+    x = run.extra
+    assert x["learned"]["steps"] > 0 and x["learned"]["rays"] > 0
+    assert run.preprocess_s >= x["learned"]["total_s"]  # Algorithm 2 is in the method's time
+    assert run.time_s >= run.preprocess_s and np.all(np.isfinite(run.image))
+    assert 0 < x["alpha_mean"] <= 0.5 and x["samples_per_pixel"] > 16
+    assert ec.shared["ours:field"].values.shape == (400, 4096)
+    assert ec.shared["ours:seconds_per_pixel"] > 0
+
+
+def test_ours_gets_out_of_the_way_when_it_cannot_pay(ctx):
+    from pipeline.eval.learned import Ours
+
+    ec = ctx(ours_max_fraction=0.01)
+    run = Ours().run(ec, 1.0, seed=1)
+    assert run.extra["gate"] == "path" and "predicted" in run.extra["gate_reason"]
+    assert "ours:field" not in ec.shared  # Algorithm 2 did not run
+
+
+def test_r_only_uses_uniform_blocks(ctx):
+    from pipeline.eval.learned import learned_run
+
+    out = learned_run(ctx(r_only_spb=2), seed=2, uniform_spb=2)
+    f = out["field"]
+    assert out["times"]["steps"] == 0 and np.all(f.leaves == 16)
+    assert np.allclose(f.samples[f.valid], 32)
+
+
+@pytest.mark.slow
+def test_oracle_is_the_gt_on_ours_partition(ctx):
+    from pipeline.adaptive.guide import partition_values
+    from pipeline.eval.learned import LearnedOracle
+
+    ec = ctx(oracle_spl=1)
+    oracle = LearnedOracle()
+    g = oracle.guide(ec)  # no ours run yet: it runs Algorithm 2 itself, not timed
+    field, ours = ec.shared["ours:field"], ec.shared["ours:guide"]
+    assert np.allclose(g.values, partition_values(field, ec.shared["oracle:gt"]))
+    assert np.array_equal(g.alpha, ours.alpha)
+    assert g.values[field.valid].sum() > 0
+
+
+def test_learned_method_names_parse():
+    from pipeline.manifest.method_names import parse_method_name
+
+    assert parse_method_name("ours").kind == "ours"
+    assert parse_method_name("ours-r-only").kind == "ours-r-only"
+    assert parse_method_name("oracle").kind == "oracle"
+    for bad in ("ours-x", "oracle-d4", "Ours"):
+        with pytest.raises(ValueError):
+            parse_method_name(bad)
+
+
+def test_reference_adequacy():
+    from pipeline.eval.report import MethodResult
+    from pipeline.eval.scene_eval import reference_adequacy
+
+    res = [MethodResult("pt", 10.0, 10.0, 100, 0.02, 0.02),
+           MethodResult("ours", 10.0, 10.0, 100, 0.01, 0.01),
+           MethodResult("pt", 1.0, 1.0, 10, 0.001, 0.001)]  # another budget: not counted
+    ok = reference_adequacy(0.0009, res, 10.0)
+    assert ok["adequate"] and ok["smallest_method_rmse"] == 0.01
+    bad = reference_adequacy(0.004, res, 10.0)
+    assert not bad["adequate"] and np.isclose(bad["spp_factor_needed"], 16.0)
+    assert "--reference-spp" in bad["message"]
