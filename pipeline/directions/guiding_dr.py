@@ -19,6 +19,7 @@ from pipeline.directions.guiding import (
     probabilities_from_cdf,
 )
 from pipeline.directions.hierarchy import Hierarchy
+from pipeline.render.jit import aligned
 
 
 class LeafDistributionDr:
@@ -70,15 +71,15 @@ class LeafDistributionDr:
         inv_n = np.ldexp(1.0, -2 * depth.astype(np.int64))
         self.n_leaves = k
         self.max_depth = hierarchy.max_depth
-        self.cdf = mi.Float(cdf32.ravel())
-        self.density = mi.Float(density.ravel())
-        self.leaf_u0 = mi.Float((iu * inv_n).astype(np.float32))
-        self.leaf_v0 = mi.Float((iv * inv_n).astype(np.float32))
-        self.leaf_size = mi.Float(inv_n.astype(np.float32))
+        self.cdf = mi.Float(aligned(cdf32.ravel()))
+        self.density = mi.Float(aligned(density.ravel()))
+        self.leaf_u0 = mi.Float(aligned(iu * inv_n))
+        self.leaf_v0 = mi.Float(aligned(iv * inv_n))
+        self.leaf_size = mi.Float(aligned(inv_n))
         # Largest float32 inside each leaf: u0 + s * size can round up onto the next leaf's edge.
         below = np.float32(0.0)
-        self.leaf_u1 = mi.Float(np.nextafter(((iu + 1) * inv_n).astype(np.float32), below))
-        self.leaf_v1 = mi.Float(np.nextafter(((iv + 1) * inv_n).astype(np.float32), below))
+        self.leaf_u1 = mi.Float(aligned(np.nextafter(((iu + 1) * inv_n).astype(np.float32), below)))
+        self.leaf_v1 = mi.Float(aligned(np.nextafter(((iv + 1) * inv_n).astype(np.float32), below)))
         self.table = mi.Int32(hierarchy.node_table.ravel())
 
     @property

@@ -92,3 +92,12 @@ def test_reference_adequacy():
     bad = reference_adequacy(0.004, res, 10.0)
     assert not bad["adequate"] and np.isclose(bad["spp_factor_needed"], 16.0)
     assert "--reference-spp" in bad["message"]
+
+
+def test_headroom_is_a_ratio_and_keeps_its_probes(ctx):
+    from pipeline.eval.learned import headroom
+
+    room = headroom(ctx(), seed=4)
+    assert 0.0 <= room["best_ratio"] <= 1.0
+    assert len(room["prior"]) == 4 and all(n >= 2 for n, _ in room["prior"])
+    assert all(np.all(np.isfinite(img)) for _, img in room["prior"])

@@ -20,6 +20,7 @@ import numpy as np
 from pipeline.directions.guiding import LeafDistribution
 from pipeline.directions.guiding_dr import LeafDistributionDr
 from pipeline.directions.square import INV_PI, local_to_square, square_to_local
+from pipeline.render.jit import aligned
 
 VERTEX_GATE = 0.95
 """Cosine between a path's vertex normal and its pixel's above which a per-vertex-frame guide
@@ -92,5 +93,6 @@ class PixelGuide:
         n = (n / norm).astype(np.float32)
         a = np.broadcast_to(np.asarray(alpha, dtype=np.float64), (p,))
         a = np.clip(np.nan_to_num(a, nan=0.0), 0.0, 1.0).astype(np.float32)
-        return cls(dist=dist, normals=mi.Vector3f(n[:, 0], n[:, 1], n[:, 2]), alpha=mi.Float(a),
+        return cls(dist=dist, normals=mi.Vector3f(*(mi.Float(aligned(n[:, k])) for k in range(3))),
+                   alpha=mi.Float(aligned(a)),
                    width=int(width), height=int(height), vertex_frame=bool(vertex_frame))
