@@ -27,7 +27,8 @@ def bench_guides(scene_spec: str, methods: list[str], out: Path, cache: Path | N
                  spp: int = 256, repeats: int = 4, oracle_spl: int = 2,
                  variant: str = "llvm_ad_rgb", seed: int = 0) -> dict[str, Any]:
     from pipeline.eval.context import EvalContext
-    from pipeline.eval.methods import Oracle, make_method
+    from pipeline.eval.methods import Oracle
+    from pipeline.eval.registry import make_method
     from pipeline.eval.scene_eval import SceneRun, scene_and_reference
     from pipeline.manifest.schema import EvalConfig, RenderConfig
     from pipeline.render.guided.integrator import guided_integrator

@@ -45,7 +45,8 @@ def bench_unbiasedness(scene_spec: str, out: Path, cache: Path | None, *, width:
     rendered without the gate), to tell a bias (rejections that grow with the spp) from a
     heavy tail (rejections that do not)."""
     from pipeline.eval.context import EvalContext
-    from pipeline.eval.methods import Oracle, make_method
+    from pipeline.eval.methods import Oracle
+    from pipeline.eval.registry import make_method
     from pipeline.eval.scene_eval import SceneRun, scene_and_reference
     from pipeline.manifest.schema import EvalConfig, RenderConfig
     from pipeline.render.guided.integrator import guided_integrator

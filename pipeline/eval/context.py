@@ -3,7 +3,7 @@
 ``EvalContext`` holds the scene, the depth, the seed and the chosen pixel, and makes (once) the
 dense-pilot guides of the oracles; ``GuideConfig`` says how a pilot-built per-pixel guide is
 made and used; ``Method`` is what a method implements. The methods (``methods``, ``sdtree``)
-import this module, and only the registry (``methods.make_method``) imports the methods.
+import this module, and only the registry (``registry.make_method``) imports the methods.
 """
 
 from __future__ import annotations

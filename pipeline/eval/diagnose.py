@@ -95,7 +95,8 @@ def diagnose(spec: str, method: str, out: Path, cache: Path | None, *, width: in
     """The diagnosis of ``method`` (an oracle or ``samples``) on ``spec``; PNGs under ``out``."""
     from pipeline.eval.budget import render_image
     from pipeline.eval.context import EvalContext
-    from pipeline.eval.methods import Oracle, Samples, make_method
+    from pipeline.eval.methods import Oracle, Samples
+    from pipeline.eval.registry import make_method
     from pipeline.eval.scene_eval import SceneRun, scene_and_reference
     from pipeline.manifest.schema import EvalConfig, RenderConfig
     from pipeline.render.firsthit import first_hits

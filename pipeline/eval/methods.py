@@ -14,8 +14,7 @@ tokens override it per method), and the ``gate`` that renders with ``path`` wher
 promises no gain at its cost. The SD-tree has its own, learned online. Each method also gives,
 for one chosen pixel, its guiding density over the pixel's square (u rows, v columns).
 
-``make_method`` is the registry of methods by name: the only module that imports the methods
-here, the SD-tree's and the learned ones (``learned``; all build on ``context``).
+The registry of methods by name is ``registry.make_method``.
 """
 
 from __future__ import annotations
@@ -29,8 +28,6 @@ from pipeline.eval.budget import BudgetRun, render_budget, render_image
 from pipeline.eval.context import SQUARE_RES, EvalContext, GuideConfig, Method, square_image
 from pipeline.eval.metrics import EPSILON, luminance_variance
 from pipeline.eval.pilot import PilotGuide
-from pipeline.eval.sdtree.method import SDTreeMethod
-from pipeline.manifest.method_names import LEARNED, parse_method_name
 from pipeline.seeds import uint32_seed
 
 
@@ -254,19 +251,3 @@ class Samples(Method):
 
     def guide_square(self, ec: EvalContext) -> np.ndarray | None:
         return _pixel_square(ec, self._last)
-
-
-def make_method(name: str) -> Method:
-    """A method by its report name (``pipeline.manifest.method_names``; ValueError if none)."""
-    parsed = parse_method_name(name)
-    if parsed.kind in LEARNED:
-        from pipeline.eval.learned import LearnedOracle, Ours
-
-        return LearnedOracle() if parsed.kind == "oracle" else Ours(parsed.kind == "ours-r-only")
-    if parsed.kind == "pt":
-        return PathTracer()
-    if parsed.kind == "samples":
-        return Samples(list(parsed.tokens))
-    if parsed.kind == "oracle":
-        return Oracle(parsed.depth, list(parsed.tokens))
-    return SDTreeMethod()

@@ -23,7 +23,8 @@ from tqdm import tqdm
 
 from pipeline.errors import InputError
 from pipeline.eval.context import EvalContext
-from pipeline.eval.methods import Oracle, make_method
+from pipeline.eval.methods import Oracle
+from pipeline.eval.registry import make_method
 from pipeline.manifest.method_names import LEARNED, parse_method_name
 from pipeline.manifest.schema import EvalConfig, RenderConfig
 from pipeline.seeds import uint32_seed
