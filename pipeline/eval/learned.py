@@ -17,9 +17,10 @@
 Algorithm 2, when its preprocessing (Algorithm 2, the selection probability, the gate) is
 predicted to take more than ``ours_max_fraction`` of the budget (its last measured cost per
 pixel on this scene, else the checkpoint's), or when a cheap probe (``headroom``) shows that
-even a perfect first-bounce guide would remove less than ``MIN_HEADROOM`` of the path tracer's
-variance (with NEE off, most of it lives in the later bounces that a first-bounce guide does not
-touch); and after Algorithm 2, its
+even a perfect first-bounce guide, at the least cost of the guided integrator, would lower the
+path tracer's variance times time by less than ``MIN_HEADROOM`` (most of the variance can live
+in later bounces that a first-bounce guide does not touch; and with NEE on the guided
+integrator, Python, costs more per sample than Mitsuba's C++ ``path``); and after Algorithm 2, its
 gate renders a few probe rounds with both integrators and guides only where the measured
 variance ratio times the cost ratio promises a gain.
 """
@@ -39,8 +40,9 @@ from pipeline.eval.pilot import PilotGuide
 from pipeline.seeds import uint32_seed
 
 MIN_HEADROOM = 0.1
-"""``ours`` runs Algorithm 2 only where a perfect first-bounce guide would remove at least this
-share of the path tracer's variance (``headroom``)."""
+"""``ours`` runs Algorithm 2 only where a perfect first-bounce guide, at the guided integrator's
+least cost, would lower the path tracer's variance times time by at least this share
+(``headroom``)."""
 ALPHA_MAX = 0.5
 """The learned guide's largest selection probability: its field is a prediction, and one-sample
 MIS with the BSDF at alpha <= 0.5 is at most twice BSDF sampling's variance wherever it errs."""
@@ -108,12 +110,14 @@ def field_guide(ec: EvalContext, field: Any, values: np.ndarray, alpha: Any, see
 
 
 def headroom(ec: EvalContext, seed: int, rounds: int = 4) -> dict[str, Any]:
-    """What any first-bounce guide could gain here, measured cheaply: the path tracer's
-    variance per pixel from ``rounds`` probe renders, and the first bounce's share of it from a
-    coarse pilot (16 uniform and 16 BSDF directions a pixel); ``best_ratio`` is the variance
-    ratio a perfect guide would reach (``methods.predicted_variance_ratio`` with no variance
-    left at the first bounce). The probe images are path tracing: they are kept in the image.
-    """
+    """What any first-bounce guide could gain here, and what guiding costs, measured cheaply.
+
+    The path tracer's variance per pixel from ``rounds`` probe renders, and the first bounce's
+    share of it from a coarse pilot (16 uniform and 16 BSDF directions a pixel): ``best_ratio``
+    is the variance ratio a perfect guide would reach (``methods.predicted_variance_ratio`` with
+    no variance left at the first bounce). ``cost_floor`` is the ``guided`` integrator's time
+    per sample without a guide over the path tracer's (median rounds): what any guide costs at
+    least. Every probe image is an unbiased path tracer's: all are kept in the image."""
     from pipeline.eval.budget import render_image
     from pipeline.eval.methods import predicted_variance_ratio
     from pipeline.eval.metrics import luminance_variance
@@ -122,15 +126,25 @@ def headroom(ec: EvalContext, seed: int, rounds: int = 4) -> dict[str, Any]:
     t0 = time.perf_counter()
     w, h = ec.size
     spp = max(2, -(-(1 << 18) // (w * h * rounds)))
-    path = ec.path_integrator()
-    imgs = [render_image(ec.mi, ec.scene, path, spp, uint32_seed(seed, "headroom", k))
-            for k in range(rounds)]
-    v_pt, ref_l = luminance_variance(np.stack(imgs), spp)
+    path, unguided = ec.path_integrator(), ec.guided_integrator(None)
+    render_image(ec.mi, ec.scene, unguided, 1, uint32_seed(seed, "headroom-warm"))  # compile
+
+    def timed(integ: Any, k: int) -> tuple[float, np.ndarray]:
+        t = time.perf_counter()
+        img = render_image(ec.mi, ec.scene, integ, spp, uint32_seed(seed, "headroom", k))
+        return time.perf_counter() - t, img
+
+    probes = [timed(path, k) for k in range(rounds)]
+    guided = [timed(unguided, rounds + k) for k in range(2)]
+    v_pt, ref_l = luminance_variance(np.stack([img for _, img in probes]), spp)
     pilot = pilot_guides(ec.mi, ec.scene, [1], 1, ec.max_depth, uint32_seed(seed, "headroom"),
                          0.0, bsdf_samples=16, target="L")[1]
     pilot.var_guided = np.zeros_like(pilot.var_bsdf)
     best = predicted_variance_ratio(pilot, v_pt, ref_l)
-    return {"best_ratio": best, "prior": [(spp, img) for img in imgs],
+    cost = float(np.median([t for t, _ in guided]) / max(np.median([t for t, _ in probes]),
+                                                         1e-9))
+    return {"best_ratio": best, "cost_floor": cost,
+            "prior": [(spp, img) for _, img in probes + guided],
             "seconds": time.perf_counter() - t0}
 
 
@@ -159,13 +173,15 @@ class Ours(Method):
                          f" s > {limit:.3g} s", "learned_predicted_s": predicted}
             return run
         room = headroom(ec, seed)
-        if room["best_ratio"] > 1.0 - MIN_HEADROOM:
+        if room["best_ratio"] * room["cost_floor"] > 1.0 - MIN_HEADROOM:
             run = render_budget(ec.mi, ec.scene, ec.path_integrator(), budget_s, seed, t_start,
                                 on_round=on_round)
             run.prior = room["prior"]
             run.extra = {"gate": "path", "gate_reason": f"no headroom: a perfect first-bounce "
-                         f"guide would keep {room['best_ratio']:.2f} of the variance",
+                         f"guide would keep {room['best_ratio']:.2f} of the variance at "
+                         f"{room['cost_floor']:.2f}x the cost",
                          "headroom_best_ratio": room["best_ratio"],
+                         "headroom_cost_floor": room["cost_floor"],
                          "headroom_s": room["seconds"], "learned_predicted_s": predicted}
             return run
         out = learned_run(ec, seed, ec.settings.r_only_spb if self.r_only else None)
@@ -183,6 +199,7 @@ class Ours(Method):
                              measured=True)
         run.prior += room["prior"]
         run.extra.update({"headroom_best_ratio": room["best_ratio"],
+                          "headroom_cost_floor": room["cost_floor"],
                           "headroom_s": room["seconds"]})
         # Everything before the first round (Algorithm 2, the alpha, the gate): what the next
         # budget's prediction scales.

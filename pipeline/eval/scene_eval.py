@@ -289,7 +289,9 @@ def _median_run(runs: list[Any]) -> Any:
     order = sorted(range(len(runs)), key=lambda i: (runs[i].rmse, i))
     mid = runs[order[(len(runs) - 1) // 2]]
     mid.extra["repeats"] = [{"repeat": r.extra["repeat"], "rmse": r.rmse,
-                             "rmse_trimmed": r.rmse_trimmed, "spp": r.spp, "time_s": r.time_s}
+                             "rmse_trimmed": r.rmse_trimmed, "spp": r.spp, "time_s": r.time_s,
+                             "preprocess_s": r.extra.get("preprocess_s"),
+                             **({"gate": r.extra["gate"]} if "gate" in r.extra else {})}
                             for r in runs]
     return mid
 

@@ -98,6 +98,6 @@ def test_headroom_is_a_ratio_and_keeps_its_probes(ctx):
     from pipeline.eval.learned import headroom
 
     room = headroom(ctx(), seed=4)
-    assert 0.0 <= room["best_ratio"] <= 1.0
-    assert len(room["prior"]) == 4 and all(n >= 2 for n, _ in room["prior"])
+    assert 0.0 <= room["best_ratio"] <= 1.0 and room["cost_floor"] > 0
+    assert len(room["prior"]) == 6 and all(n >= 2 for n, _ in room["prior"])
     assert all(np.all(np.isfinite(img)) for _, img in room["prior"])
