@@ -28,7 +28,8 @@ eval:
     - ../../shared/scenes/living-room/scene.xml
     - slit-room.base
     - half-open-door.base
-    - sunlit-opening.base
+    # sunlit-opening is lit by a sun (a delta emitter): without NEE no method can reach it, and
+    # eval-scene refuses the combination.
   width: 32
   reference_spp: 131072
   budgets: [6, 20]

@@ -118,6 +118,12 @@ def scene_and_reference(spec: str, out: Path, o: EvalConfig, run: SceneRun, cach
     else:
         scene = load_scene(str(xml))
         key_src = (xml, assets)
+    if o.nee == "off":
+        delta = [e for e in scene.emitters() if mi.has_flag(e.flags(), mi.EmitterFlags.Delta)]
+        if delta:
+            raise InputError(f"{spec}: eval.nee off: the scene has {len(delta)} delta emitter(s) "
+                             "(point, spot, directional sun) that only NEE can reach; without "
+                             "NEE their light is missing from every method")
     w, h = (int(x) for x in scene.sensors()[0].film().size())
     key = reference_key(key_src[0], key_src[1], (w, h), o.reference_spp, depth,
                         variant, run.seed) + ("-" + spec if xml is None else "")

@@ -137,3 +137,26 @@ def test_eval_scene_runs_the_learned_methods_with_the_shipped_checkpoint(repo_ro
     assert r.returncode == 2
     lines = [x for x in r.stderr.splitlines() if x.strip()]
     assert len(lines) == 1 and "q.safetensors" in lines[0], r.stderr
+
+
+_SUN = """<scene version="3.0.0">
+    <sensor type="perspective"><transform name="to_world">
+        <lookat origin="0, 0, 4" target="0, 0, 0" up="0, 1, 0"/></transform>
+        <film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="8"/>
+        </film></sensor>
+    <emitter type="directional"><vector name="direction" x="0" y="0" z="-1"/></emitter>
+    <shape type="rectangle"/>
+</scene>
+"""
+
+
+def test_eval_scene_refuses_nee_off_with_a_delta_light(repo_root, tmp_path):
+    scene = tmp_path / "sun.xml"
+    scene.write_text(_SUN)
+    r = _cli(repo_root, "eval-scene", "--scene", str(scene), "--out", str(tmp_path / "o"),
+             "--budgets", "1", "--methods", "pt", "--nee", "off", "--reference-spp", "16",
+             "--width", "8", "--cache", str(tmp_path / "cache"))
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = [x for x in r.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and "delta emitter" in lines[0], r.stderr
+    assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").iterdir())
