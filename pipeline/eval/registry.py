@@ -8,14 +8,16 @@ from pipeline.eval.context import Method
 from pipeline.eval.learned import LearnedOracle, Ours
 from pipeline.eval.methods import Oracle, PathTracer, Samples
 from pipeline.eval.sdtree.method import SDTreeMethod
-from pipeline.manifest.method_names import LEARNED, parse_method_name
+from pipeline.manifest.method_names import LEARNED_KINDS, parse_method_name
 
 
 def make_method(name: str) -> Method:
     """A method by its report name (``pipeline.manifest.method_names``; ValueError if none)."""
     parsed = parse_method_name(name)
-    if parsed.kind in LEARNED:
-        return LearnedOracle() if parsed.kind == "oracle" else Ours(parsed.kind == "ours-r-only")
+    if parsed.kind == "learned-oracle":
+        return LearnedOracle()
+    if parsed.kind in LEARNED_KINDS:
+        return Ours(parsed.kind == "ours-r-only")
     if parsed.kind == "pt":
         return PathTracer()
     if parsed.kind == "samples":

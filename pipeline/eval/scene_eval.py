@@ -25,7 +25,7 @@ from pipeline.errors import InputError
 from pipeline.eval.context import EvalContext
 from pipeline.eval.methods import Oracle
 from pipeline.eval.registry import make_method
-from pipeline.manifest.method_names import LEARNED, parse_method_name
+from pipeline.manifest.method_names import LEARNED_KINDS, parse_method_name
 from pipeline.manifest.schema import EvalConfig, RenderConfig
 from pipeline.seeds import uint32_seed
 
@@ -149,7 +149,7 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
     from pipeline.eval import comparison, metrics, report
 
     out = Path(out)
-    learned = [m for m in o.methods if parse_method_name(m).kind in LEARNED]
+    learned = [m for m in o.methods if parse_method_name(m).kind in LEARNED_KINDS]
     checkpoint = None
     if learned:  # a bad checkpoint is an input error before anything is rendered
         from pipeline.adaptive.checkpoint import load_checkpoint

@@ -18,7 +18,7 @@ from typing import Any
 
 from pipeline.errors import InputError
 from pipeline.manifest import Manifest
-from pipeline.manifest.method_names import LEARNED, parse_method_name
+from pipeline.manifest.method_names import LEARNED_KINDS, parse_method_name
 from pipeline.render.scenes import BUILTIN
 from pipeline.runner import Stage, StageOutputs, Task, TaskContext
 from pipeline.storage import atomic_write_json, atomic_write_text
@@ -58,7 +58,7 @@ class EvalStage(Stage):
         out = {"seed": manifest.seed, "variant": manifest.render.variant,
                "max_depth": manifest.eval.depth(manifest.render),
                "eval": manifest.eval.model_dump(mode="json")}
-        if any(parse_method_name(m).kind in LEARNED for m in manifest.eval.methods):
+        if any(parse_method_name(m).kind in LEARNED_KINDS for m in manifest.eval.methods):
             out["checkpoint_sha256"] = checkpoint_digest(manifest.eval.checkpoint)
         return out
 

@@ -17,6 +17,8 @@ METHODS = ("pt", "sdtree", "oracle-d1", "oracle-d2", "oracle-d3", "samples")
 """The methods an evaluation runs by default."""
 LEARNED = ("ours", "ours-r-only", "oracle")
 """The methods of the trained networks (and the limit of ``ours``: ``oracle``)."""
+LEARNED_KINDS = ("ours", "ours-r-only", "learned-oracle")
+"""Their ``MethodName.kind`` (``oracle-dD`` is kind "oracle")."""
 ORACLE_DEPTHS = (1, 2, 3)
 """The uniform partition depths an oracle can have."""
 TARGETS = ("T", "L")
@@ -55,7 +57,8 @@ class MethodName:
     """A parsed method name."""
 
     kind: str
-    """One of "pt", "sdtree", "samples", "oracle" (an ``oracle-dD``), or of ``LEARNED``."""
+    """One of "pt", "sdtree", "samples", "oracle" (an ``oracle-dD``), or of
+    ``LEARNED_KINDS``."""
     depth: int | None = None
     """An oracle's partition depth."""
     tokens: tuple[str, ...] = ()
@@ -81,5 +84,5 @@ def parse_method_name(name: str) -> MethodName:
     if name == "sdtree":
         return MethodName("sdtree")
     if name in LEARNED:
-        return MethodName(name)
+        return MethodName(LEARNED_KINDS[LEARNED.index(name)])
     raise ValueError(name)

@@ -74,7 +74,8 @@ def test_learned_method_names_parse():
 
     assert parse_method_name("ours").kind == "ours"
     assert parse_method_name("ours-r-only").kind == "ours-r-only"
-    assert parse_method_name("oracle").kind == "oracle"
+    assert parse_method_name("oracle").kind == "learned-oracle"
+    assert parse_method_name("oracle-d2").kind == "oracle"  # the uniform oracles stay apart
     for bad in ("ours-x", "oracle-d4", "Ours"):
         with pytest.raises(ValueError):
             parse_method_name(bad)
