@@ -10,13 +10,16 @@ learned field as the incident radiance (``field_alpha``): no ray is traced beyon
 vertex, so it costs what a camera ray costs. The estimate trusts the field; the evaluation's
 gate checks the promise against measured probes.
 
+``learn_field`` runs the whole chain on a scene's film (features, Algorithm 2 or uniform blocks,
+the R-network): what the evaluation's ``ours`` and the ``learned_guiding`` plugin both do.
 ``partition_values`` puts any finest-grid field (e.g. the GT) on the same partition: the oracle
 of the learned method.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -92,6 +95,43 @@ def learned_field(ft: FilmTiles, states: list[TileState], reconstruction: list[n
     normals[tile_of >= 0] = ti.frames[tile_of[tile_of >= 0]]
     return LearnedField(depth, values, valid, normals, maps, tile_of, samples,
                         np.array([st.leaf_keys().size for st in states]))
+
+
+def learn_field(mi: Any, scene: Any, ck: Any, max_depth: int, seed: int,
+                uniform_spb: int | None = None) -> tuple[LearnedField, list[TileState],
+                                                        dict[str, Any]]:
+    """The learned field of ``scene``'s film with checkpoint ``ck``
+    (``adaptive.checkpoint.LearnedCheckpoint``): Algorithm 2, or with ``uniform_spb`` uniform
+    depth-1 blocks of that many samples, and the R-network. Returns the field, the tile states
+    and the time of each part (call after ``init_mitsuba``)."""
+    from pipeline.adaptive.algorithm2 import adaptive_sampling
+    from pipeline.adaptive.film import film_tiles
+    from pipeline.adaptive.reconstruct import leaf_values
+    from pipeline.adaptive.source import SampleSource
+    from pipeline.adaptive.state import initial_states
+    from pipeline.render.tracer import IncidentRadianceTracer
+    from pipeline.seeds import uint32_seed
+
+    t0 = time.perf_counter()
+    ft = film_tiles(mi, scene, ck.tile, ck.feature_spp, uint32_seed(seed, "features"),
+                    ck.max_chain)
+    t_feat = time.perf_counter() - t0
+    tracer = IncidentRadianceTracer(scene, max(1, max_depth - 1))
+    source = SampleSource(tracer, ft.inputs, uint32_seed(seed, "samples"))
+    q0, r0 = ck.qmodel.seconds, ck.rmodel.seconds
+    if uniform_spb is None:
+        res = adaptive_sampling(source, ck.qmodel, ck.limits, ck.initial_depth,
+                                ck.stop_fraction, rmodel=ck.rmodel)
+        states, rec, steps = res.states, res.reconstruction, res.steps
+    else:
+        limits = replace(ck.limits, max_spb=max(ck.limits.max_spb, uniform_spb))
+        states = initial_states(source, limits, 1, uniform_spb)
+        rec, steps = leaf_values(ck.rmodel, ft.inputs, states), 0
+    field = learned_field(ft, states, rec, ck.limits.max_depth)
+    return field, states, {"features_s": t_feat, "trace_s": source.seconds,
+                           "q_s": ck.qmodel.seconds - q0, "r_s": ck.rmodel.seconds - r0,
+                           "steps": steps, "rays": source.rays,
+                           "total_s": time.perf_counter() - t0}
 
 
 def partition_values(field: LearnedField, fine: np.ndarray) -> np.ndarray:

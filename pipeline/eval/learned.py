@@ -28,7 +28,6 @@ variance ratio times the cost ratio promises a gain.
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -50,44 +49,19 @@ MIS with the BSDF at alpha <= 0.5 is at most twice BSDF sampling's variance wher
 
 def learned_run(ec: EvalContext, seed: int, uniform_spb: int | None = None) -> dict[str, Any]:
     """Algorithm 2 (or, with ``uniform_spb``, uniform depth-1 blocks) and the R-network on the
-    film: the ``adaptive.guide.LearnedField`` and the time of each part."""
-    from pipeline.adaptive.algorithm2 import adaptive_sampling
-    from pipeline.adaptive.film import film_tiles
-    from pipeline.adaptive.guide import learned_field
-    from pipeline.adaptive.reconstruct import leaf_values
-    from pipeline.adaptive.source import SampleSource
-    from pipeline.adaptive.state import initial_states
-    from pipeline.render.tracer import IncidentRadianceTracer
+    film (``adaptive.guide.learn_field``): the ``LearnedField``, the tile states and the time of
+    each part."""
+    from pipeline.adaptive.guide import learn_field
 
-    ck = ec.learned()
-    t0 = time.perf_counter()
-    ft = film_tiles(ec.mi, ec.scene, ck.tile, ck.feature_spp, uint32_seed(seed, "features"),
-                    ck.max_chain)
-    t_feat = time.perf_counter() - t0
-    tracer = IncidentRadianceTracer(ec.scene, max(1, ec.max_depth - 1))
-    source = SampleSource(tracer, ft.inputs, uint32_seed(seed, "samples"))
-    q0, r0 = ck.qmodel.seconds, ck.rmodel.seconds
-    if uniform_spb is None:
-        res = adaptive_sampling(source, ck.qmodel, ck.limits, ck.initial_depth,
-                                ck.stop_fraction, rmodel=ck.rmodel)
-        states, rec, steps = res.states, res.reconstruction, res.steps
-    else:
-        states = initial_states(source, replace(ck.limits, max_spb=max(ck.limits.max_spb,
-                                                                       uniform_spb)),
-                                1, uniform_spb)
-        rec, steps = leaf_values(ck.rmodel, ft.inputs, states), 0
-    field = learned_field(ft, states, rec, ck.limits.max_depth)
-    return {"field": field, "tiles": ft, "states": states,
-            "times": {"features_s": t_feat, "trace_s": source.seconds,
-                      "q_s": ck.qmodel.seconds - q0, "r_s": ck.rmodel.seconds - r0,
-                      "steps": steps, "rays": source.rays,
-                      "total_s": time.perf_counter() - t0}}
+    field, states, times = learn_field(ec.mi, ec.scene, ec.learned(), ec.max_depth, seed,
+                                       uniform_spb)
+    return {"field": field, "states": states, "times": times}
 
 
 def field_guide(ec: EvalContext, field: Any, values: np.ndarray, alpha: Any, seed: int,
-                stats: dict[str, Any]) -> PilotGuide:
+                stats: dict[str, Any]) -> tuple[PilotGuide, Any]:
     """A ``PilotGuide`` (tile frame, finest-grid leaves) of ``values`` with ``alpha``
-    (``adaptive.guide.FieldAlpha``; None: estimated from ``values`` now)."""
+    (``adaptive.guide.FieldAlpha``; None: estimated from ``values`` now), and the alpha."""
     from pipeline.adaptive.guide import field_alpha
     from pipeline.directions.hierarchy import Hierarchy
 
@@ -105,8 +79,7 @@ def field_guide(ec: EvalContext, field: Any, values: np.ndarray, alpha: Any, see
     guide = PilotGuide(field.depth, Hierarchy.uniform(field.depth), values, alpha.alpha,
                        field.normals, field.valid, w, h, var_bsdf=alpha.var_bsdf,
                        var_guided=alpha.var_guided, frame="tile", stats=stats)
-    guide.alpha_choice = alpha  # the oracle reuses it
-    return guide
+    return guide, alpha
 
 
 def headroom(ec: EvalContext, seed: int, rounds: int = 4) -> dict[str, Any]:
@@ -119,7 +92,7 @@ def headroom(ec: EvalContext, seed: int, rounds: int = 4) -> dict[str, Any]:
     per sample without a guide over the path tracer's (median rounds): what any guide costs at
     least. Every probe image is an unbiased path tracer's: all are kept in the image."""
     from pipeline.eval.budget import render_image
-    from pipeline.eval.methods import predicted_variance_ratio
+    from pipeline.eval.methods import predicted_variance_ratio, timed_rounds
     from pipeline.eval.metrics import luminance_variance
     from pipeline.eval.pilot import pilot_guides
 
@@ -129,22 +102,17 @@ def headroom(ec: EvalContext, seed: int, rounds: int = 4) -> dict[str, Any]:
     path, unguided = ec.path_integrator(), ec.guided_integrator(None)
     render_image(ec.mi, ec.scene, unguided, 1, uint32_seed(seed, "headroom-warm"))  # compile
 
-    def timed(integ: Any, k: int) -> tuple[float, np.ndarray]:
-        t = time.perf_counter()
-        img = render_image(ec.mi, ec.scene, integ, spp, uint32_seed(seed, "headroom", k))
-        return time.perf_counter() - t, img
-
-    probes = [timed(path, k) for k in range(rounds)]
-    guided = [timed(unguided, rounds + k) for k in range(2)]
-    v_pt, ref_l = luminance_variance(np.stack([img for _, img in probes]), spp)
+    seeds = [uint32_seed(seed, "headroom", k) for k in range(rounds + 2)]
+    t_path, imgs = timed_rounds(ec, path, spp, seeds[:rounds])
+    t_guided, g_imgs = timed_rounds(ec, unguided, spp, seeds[rounds:])
+    v_pt, ref_l = luminance_variance(np.stack(imgs), spp)
     pilot = pilot_guides(ec.mi, ec.scene, [1], 1, ec.max_depth, uint32_seed(seed, "headroom"),
                          0.0, bsdf_samples=16, target="L")[1]
     pilot.var_guided = np.zeros_like(pilot.var_bsdf)
     best = predicted_variance_ratio(pilot, v_pt, ref_l)
-    cost = float(np.median([t for t, _ in guided]) / max(np.median([t for t, _ in probes]),
-                                                         1e-9))
+    cost = float(np.median(t_guided) / max(np.median(t_path), 1e-9))
     return {"best_ratio": best, "cost_floor": cost,
-            "prior": [(spp, img) for _, img in probes + guided],
+            "prior": [(spp, img) for img in imgs + g_imgs],
             "seconds": time.perf_counter() - t0}
 
 
@@ -187,14 +155,14 @@ class Ours(Method):
         out = learned_run(ec, seed, ec.settings.r_only_spb if self.r_only else None)
         field = out["field"]
         t0 = time.perf_counter()
-        guide = field_guide(ec, field, field.values, None, seed,
-                            {"learned": out["times"], "learned_predicted_s": predicted})
+        guide, alpha = field_guide(ec, field, field.values, None, seed,
+                                   {"learned": out["times"], "learned_predicted_s": predicted})
         guide.stats["alpha_s"] = time.perf_counter() - t0
         self._last = guide
         if not self.r_only:
             ec.shared["ours:field"] = field
-            ec.shared["ours:guide"] = guide
-            ec.shared["ours:states"] = out["states"]
+            ec.shared["ours:alpha"] = alpha
+            ec.shared["ours:ran"] = True  # the report draws its partition
         run = _render_guided(ec, guide, ec.guide, budget_s, seed, t_start, on_round,
                              measured=True)
         run.prior += room["prior"]
@@ -239,12 +207,12 @@ class LearnedOracle(Method):
         if "ours:field" not in ec.shared:  # no ours run yet: Algorithm 2 here, not timed
             out = learned_run(ec, uint32_seed(ec.seed, "oracle-partition"))
             ec.shared["ours:field"] = out["field"]
-            ec.shared["ours:guide"] = field_guide(ec, out["field"], out["field"].values, None,
-                                                  ec.seed, {})
-        field, ours = ec.shared["ours:field"], ec.shared["ours:guide"]
+            ec.shared["ours:alpha"] = field_guide(ec, out["field"], out["field"].values, None,
+                                                  ec.seed, {})[1]
+        field = ec.shared["ours:field"]
         values = partition_values(field, self.gt(ec, field))
-        return field_guide(ec, field, values, ours.alpha_choice, ec.seed,
-                           {"partition_of": "ours"})
+        return field_guide(ec, field, values, ec.shared["ours:alpha"], ec.seed,
+                           {"partition_of": "ours"})[0]
 
     def run(self, ec: EvalContext, budget_s: float, seed: int, on_round=None) -> BudgetRun:
         guide = self._last = self.guide(ec)  # not timed: the GT is given

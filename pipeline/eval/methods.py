@@ -92,11 +92,22 @@ def measured_variance_ratio(guided: list[np.ndarray], path: list[np.ndarray],
                             ref_l: np.ndarray | None) -> float:
     """The guided probes' variance over the path probes' (luminance, per pixel, weighted as the
     rMSE weighs pixels: ``1 / (ref^2 + 0.01)``; the probes' own mean where no reference)."""
-    vg, lg = luminance_variance(np.stack(guided), 1)
+    vg, _ = luminance_variance(np.stack(guided), 1)
     vp, lp = luminance_variance(np.stack(path), 1)
     ref = lp if ref_l is None else ref_l
     wt = 1.0 / (np.square(ref) + EPSILON)
     return float((wt * vg).sum() / max((wt * vp).sum(), 1e-300))
+
+
+def timed_rounds(ec: EvalContext, integrator: Any, spp: int, seeds: list[int]
+                 ) -> tuple[list[float], list[np.ndarray]]:
+    """One render of ``spp`` per seed: each round's time and image."""
+    times, imgs = [], []
+    for s in seeds:
+        t0 = time.perf_counter()
+        imgs.append(render_image(ec.mi, ec.scene, integrator, spp, s))
+        times.append(time.perf_counter() - t0)
+    return times, imgs
 
 
 def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
@@ -123,12 +134,9 @@ def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
     def probe(integ: Any, name: str) -> tuple[float, list[np.ndarray]]:
         # The median round times the rounds: a compile (a new kernel) or a hiccup of the shared
         # machine in one round does not decide the cost.
-        imgs, times = [], []
-        for k in range(rounds):
-            t0 = time.perf_counter()
-            imgs.append(render_image(ec.mi, ec.scene, integ, spp,
-                                     uint32_seed(ec.seed, "gate", name, k, guide.depth)))
-            times.append(time.perf_counter() - t0)
+        times, imgs = timed_rounds(ec, integ, spp, [uint32_seed(ec.seed, "gate", name, k,
+                                                                guide.depth)
+                                                    for k in range(rounds)])
         return float(np.median(times)) * rounds, imgs
 
     prior: list[tuple[int, np.ndarray]] = []

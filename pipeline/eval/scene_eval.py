@@ -254,7 +254,7 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
                "oracle_gt_s": ec.oracle_s, "unbiasedness_variants": variants,
                "nee": o.nee, "reference_adequacy": adequacy})
     written = report.write_report(out, rep, finals, ref_mean, squares, pixel)
-    if "ours:states" in ec.shared:
+    if ec.shared.get("ours:ran"):
         from pipeline.eval.report.partition import write_partition
 
         write_partition(out / "ours_partition.png", ec.shared["ours:field"], pixel, ec.size,

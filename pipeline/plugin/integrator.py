@@ -62,29 +62,18 @@ def _plugin_class() -> type:
             key = (id(scene), width, height)
             if self._key == key:
                 return
-            from pipeline.adaptive.algorithm2 import adaptive_sampling
             from pipeline.adaptive.checkpoint import load_checkpoint
-            from pipeline.adaptive.film import film_tiles
-            from pipeline.adaptive.guide import field_alpha, learned_field
-            from pipeline.adaptive.source import SampleSource
+            from pipeline.adaptive.guide import field_alpha, learn_field
             from pipeline.directions.guiding import DEFAULT_FLOOR
             from pipeline.directions.guiding_dr import LeafDistributionDr
             from pipeline.directions.hierarchy import Hierarchy
             from pipeline.render.guided.pixel import PixelGuide
-            from pipeline.render.tracer import IncidentRadianceTracer
             from pipeline.seeds import uint32_seed
 
             t0 = time.perf_counter()
             ck = load_checkpoint(self.checkpoint)
             depth = self.max_depth if self.max_depth > 0 else 64
-            ft = film_tiles(mi, scene, ck.tile, ck.feature_spp,
-                            uint32_seed(self.seed, "features"), ck.max_chain)
-            tracer = IncidentRadianceTracer(scene, max(1, depth - 1))
-            source = SampleSource(tracer, ft.inputs, uint32_seed(self.seed, "samples"))
-            res = adaptive_sampling(source, ck.qmodel, ck.limits, ck.initial_depth,
-                                    ck.stop_fraction, rmodel=ck.rmodel)
-            t_alg2 = time.perf_counter() - t0
-            field = learned_field(ft, res.states, res.reconstruction, ck.limits.max_depth)
+            field, _, times = learn_field(mi, scene, ck, depth, self.seed)
             alpha = field_alpha(mi, scene, field.values, field.depth, field.normals,
                                 field.valid, self.alpha_max, uint32_seed(self.seed, "alpha"),
                                 max_chain=ck.max_chain)
@@ -93,8 +82,8 @@ def _plugin_class() -> type:
             self.set_guide(PixelGuide.from_numpy(dist, field.normals, alpha.alpha, width,
                                                  height))
             a = alpha.alpha[field.valid]
-            self.stats = {"algorithm2_s": t_alg2, "trace_s": res.trace_seconds,
-                          "q_s": res.q_seconds, "r_s": res.r_seconds, "steps": res.steps,
+            self.stats = {"algorithm2_s": times["total_s"], "trace_s": times["trace_s"],
+                          "q_s": times["q_s"], "r_s": times["r_s"], "steps": times["steps"],
                           "preprocess_s": time.perf_counter() - t0,
                           "samples_per_pixel": float(field.samples[field.valid].mean())
                           if a.size else 0.0,

@@ -63,9 +63,9 @@ def test_oracle_is_the_gt_on_ours_partition(ctx):
     ec = ctx(oracle_spl=1)
     oracle = LearnedOracle()
     g = oracle.guide(ec)  # no ours run yet: it runs Algorithm 2 itself, not timed
-    field, ours = ec.shared["ours:field"], ec.shared["ours:guide"]
+    field, ours_alpha = ec.shared["ours:field"], ec.shared["ours:alpha"]
     assert np.allclose(g.values, partition_values(field, ec.shared["oracle:gt"]))
-    assert np.array_equal(g.alpha, ours.alpha)
+    assert np.array_equal(g.alpha, ours_alpha.alpha)
     assert g.values[field.valid].sum() > 0
 
 
