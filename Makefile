@@ -11,7 +11,7 @@ OUT ?=
 RUNARGS := --manifest $(MANIFEST) $(if $(WORKERS),--workers $(WORKERS)) $(if $(OUT),--out $(OUT))
 
 .PHONY: setup llvm smoke run scenes groundtruth train-r train-q eval eval-scene import-scene base-scenes test \
-        test-fast lint bench-tracer bench-groundtruth bench-guided validate clean eval-learned \
+        test-fast lint bench-tracer bench-groundtruth bench-guided validate clean eval-learned eval-applications \
         ship-checkpoint render
 
 setup: $(STAMP) llvm
@@ -67,6 +67,12 @@ eval-learned: setup
 	for m in learned learned-nee-off; do \
 	  $(PY) -m pipeline scenegen --manifest manifests/$$m.yaml && \
 	  $(PY) -m pipeline eval --manifest manifests/$$m.yaml || exit $$?; done
+
+eval-applications: setup
+	for m in applications applications-indirect; do \
+	  $(PY) -m pipeline scenegen --manifest manifests/$$m.yaml && \
+	  $(PY) -m pipeline eval --manifest manifests/$$m.yaml || exit $$?; done
+	$(PY) -m pipeline eval --manifest manifests/applications-glossy.yaml
 
 # The shipped checkpoint from a run that went through train_r and train_q.
 RUN ?= runs/cpu

@@ -36,3 +36,24 @@ def two_sided_p(z: np.ndarray) -> np.ndarray:
     """Two-sided normal p-values of z-scores."""
     z = np.abs(np.asarray(z, dtype=np.float64))
     return np.vectorize(lambda x: math.erfc(x / math.sqrt(2.0)))(z)
+
+
+def block_z(a: np.ndarray, b: np.ndarray, block: int) -> np.ndarray:
+    """z-scores of the per-block, per-channel means of two stacks (K, H, W, C) of independent
+    renders (blocks of ``block`` x ``block`` pixels; a block with no variance in either is 0
+    where the means agree, inf where they differ)."""
+    def stats(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        k, h, w, c = x.shape
+        m = x.reshape(k, h // block, block, w // block, block, c).mean(axis=(2, 4))
+        m = m.reshape(k, -1)
+        return m.mean(0), m.var(0, ddof=1) / k
+
+    (ma, va), (mb, vb) = stats(np.asarray(a)), stats(np.asarray(b))
+    se = np.sqrt(va + vb)
+    return np.where(se > 0, (ma - mb) / np.where(se > 0, se, 1.0),
+                    np.where(ma == mb, 0.0, np.inf))
+
+
+def block_z_passes(z: np.ndarray, alpha: float = 0.01) -> bool:
+    """All block z-scores finite and none significant at family-wise level ``alpha``."""
+    return bool(np.all(np.isfinite(z)) and two_sided_p(z).min() > sidak(alpha, z.size))

@@ -53,6 +53,16 @@ class LearnedField:
     """(N,) the samples Algorithm 2 (or the uniform sampler) drew at each pixel."""
     leaves: np.ndarray
     """(T,) leaves per tile."""
+    rgb: np.ndarray | None = None
+    """(N, m, m, 3) float32 the RGB leaf values on the finest grid (rows u, columns v; the
+    fast preview and the irradiance gather from it), m = 4^depth; 0 where invalid."""
+    points: np.ndarray | None = None
+    """(N, 3) float32 each pixel centre's first vertex (where its field lives)."""
+    shading_normals: np.ndarray | None = None
+    """(N, 3) float32 the shading normal there."""
+    sample_mean: np.ndarray | None = None
+    """(N, 3) the mean incident radiance over the square that the samples alone estimate
+    (their leaves' means, area-weighted; no network): pi times it is their irradiance."""
 
 
 def leaf_map(state: TileState, depth: int) -> np.ndarray:
@@ -78,32 +88,45 @@ def learned_field(ft: FilmTiles, states: list[TileState], reconstruction: list[n
     maps = []
     tile_of = np.full(n, -1, np.int64)
     samples = np.zeros(n)
+    m = int(B.blocks_per_axis(depth))
+    rgb = np.zeros((n, m, m, 3), np.float32)
+    sample_mean = np.zeros((n, 3))
+    root = int(B.block_key(0, 0, 0))
     for t, (st, rec) in enumerate(zip(states, reconstruction, strict=True)):
         lmap = leaf_map(st, depth)
         maps.append(lmap)
+        ok = ft.film_index[t] >= 0
+        rgb[ft.film_index[t][ok]] = np.maximum(np.nan_to_num(
+            rec[ok].astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0), 0.0)[:, lmap]
         lum = np.maximum(np.nan_to_num(rec.astype(np.float64) @ LUMINANCE, nan=0.0,
                                        posinf=0.0, neginf=0.0), 0.0)  # (P, L)
-        ok = ft.film_index[t] >= 0
         rows = ft.film_index[t][ok]
+        if root in st.stats:
+            sample_mean[rows] = st.stats[root].mean[ok]
         values[rows] = lum[ok][:, lmap[hu, hv]]
         tile_of[rows] = t
         samples[rows] = st.samples[ok]
     valid = np.zeros(n, bool)
     valid[ft.film_index[ft.film_index >= 0]] = ti.valid[ft.film_index >= 0]
     values[~valid] = 0.0
+    rgb[~valid] = 0.0
     normals = np.tile(np.array([0.0, 0.0, 1.0], np.float32), (n, 1))
     normals[tile_of >= 0] = ti.frames[tile_of[tile_of >= 0]]
     return LearnedField(depth, values, valid, normals, maps, tile_of, samples,
-                        np.array([st.leaf_keys().size for st in states]))
+                        np.array([st.leaf_keys().size for st in states]), rgb,
+                        ft.to_film(ti.points), ft.to_film(ti.normals),
+                        np.where(valid[:, None], sample_mean, 0.0))
 
 
 def learn_field(mi: Any, scene: Any, ck: Any, max_depth: int, seed: int,
-                uniform_spb: int | None = None) -> tuple[LearnedField, list[TileState],
-                                                        dict[str, Any]]:
+                uniform_spb: int | None = None, indirect: bool = False
+                ) -> tuple[LearnedField, list[TileState], dict[str, Any]]:
     """The learned field of ``scene``'s film with checkpoint ``ck``
     (``adaptive.checkpoint.LearnedCheckpoint``): Algorithm 2, or with ``uniform_spb`` uniform
-    depth-1 blocks of that many samples, and the R-network. Returns the field, the tile states
-    and the time of each part (call after ``init_mitsuba``)."""
+    depth-1 blocks of that many samples, and the R-network. With ``indirect`` the samples leave
+    out the emission of what they hit first (``render.tracer``): a field of indirect light.
+    Returns the field, the tile states and the time of each part (call after
+    ``init_mitsuba``)."""
     from pipeline.adaptive.algorithm2 import adaptive_sampling
     from pipeline.adaptive.film import film_tiles
     from pipeline.adaptive.reconstruct import leaf_values
@@ -116,7 +139,7 @@ def learn_field(mi: Any, scene: Any, ck: Any, max_depth: int, seed: int,
     ft = film_tiles(mi, scene, ck.tile, ck.feature_spp, uint32_seed(seed, "features"),
                     ck.max_chain)
     t_feat = time.perf_counter() - t0
-    tracer = IncidentRadianceTracer(scene, max(1, max_depth - 1))
+    tracer = IncidentRadianceTracer(scene, max(1, max_depth - 1), indirect=indirect)
     source = SampleSource(tracer, ft.inputs, uint32_seed(seed, "samples"))
     q0, r0 = ck.qmodel.seconds, ck.rmodel.seconds
     if uniform_spb is None:
@@ -150,6 +173,18 @@ def partition_values(field: LearnedField, fine: np.ndarray) -> np.ndarray:
         onehot[np.arange(cell_leaf.size), cell_leaf] = 1.0
         means = (fine[rows].astype(np.float64) @ onehot) / onehot.sum(0)
         out[rows] = means[:, cell_leaf]
+    return out
+
+
+def partition_grid(field: LearnedField, grid: np.ndarray) -> np.ndarray:
+    """(N, m, m, C) ``grid`` (rows u, columns v, the field's finest grid) averaged over each
+    leaf of the field's partition, per channel."""
+    h = Hierarchy.uniform(field.depth)
+    _, hu, hv = h.leaves
+    out = np.empty(grid.shape, np.float32)
+    for c in range(grid.shape[3]):
+        leafwise = partition_values(field, grid[:, hu, hv, c])
+        out[:, hu, hv, c] = leafwise
     return out
 
 

@@ -1,14 +1,14 @@
 """Rendering to a time budget in equal-spp rounds (DESIGN.md section 8: equal time, all costs).
 
 A method's clock starts before its preprocessing (pilot tracing, training) and stops after its
-last round. After the preprocessing, rounds of ``spp_round`` samples per pixel are rendered with
-independent seeds while the next round still fits in the budget; the first (1 spp) round
-calibrates ``spp_round`` so that about ``target_rounds`` rounds fill what is left, and the round
-time is re-estimated after every round. At least ``min_rounds`` rounds are always rendered (the
-unbiasedness test needs a between-round variance), so a tiny budget can be overrun; the measured
-time is what is reported. The calibration round is an ordinary 1-spp round only when
-``spp_round`` is 1; otherwise its samples are discarded (its time is counted), as are those of
-a second, warm calibration render (the first one also compiles the kernels).
+last round. After the preprocessing, calibration renders (a 1-spp one that compiles, then warm
+ones of 4, 16, 64, ... spp) measure the time per sample apart from a render's fixed cost, and
+rounds of ``spp_round`` samples per pixel follow with independent seeds while the next round
+still fits in the budget, about ``target_rounds`` of them; the round time is re-measured after
+every round. At least ``min_rounds`` rounds are always rendered (the unbiasedness test needs a
+between-round variance), so a tiny budget can be overrun; the measured time is what is
+reported. The calibration renders are the same estimator's samples, their sizes chosen by the
+clock alone: they are kept in the image as ``prior`` (not in the between-round statistics).
 """
 
 from __future__ import annotations
@@ -37,6 +37,8 @@ class BudgetRun:
     prior: list[tuple[int, np.ndarray]] = field(default_factory=list)
     """(spp, image) rendered before the rounds by the same unbiased estimator (an online
     method's training passes): part of the image, not of the between-round statistics."""
+    final: np.ndarray | None = None
+    """(H, W, 3) the method's image when it is not the mean of its samples (a denoised one)."""
 
     @property
     def spp(self) -> int:
@@ -50,7 +52,10 @@ class BudgetRun:
     @property
     def image(self) -> np.ndarray:
         """The method's image: every sample it rendered, rounds and prior, weighted by spp
-        (fixed weights: unbiased, unlike weights estimated from the images)."""
+        (fixed weights: unbiased, unlike weights estimated from the images); ``final`` if
+        set."""
+        if self.final is not None:
+            return self.final
         return spp_weighted_mean([(self.spp_round, r) for r in self.rounds]
                                  + self.prior).astype(np.float32)
 
@@ -73,31 +78,49 @@ def render_image(mi: Any, scene: Any, integrator: Any, spp: int, seed: int) -> n
 
 def render_budget(mi: Any, scene: Any, integrator: Any, budget_s: float, seed: int,
                   t_start: float, *, min_rounds: int = 2, target_rounds: int = 8,
-                  max_spp: int = 1 << 16,
+                  max_spp: int = 1 << 16, calibration_share: float = 0.03,
                   on_round: Callable[[int, int], None] | None = None) -> BudgetRun:
     """Render rounds until ``budget_s`` seconds after ``t_start`` (a ``time.perf_counter()``)."""
     t_pre = time.perf_counter() - t_start
-    # Calibration: the first render also compiles the kernels, so it cannot time a sample;
-    # the second (warm, 4 spp) does. Both are counted; their samples are not kept (unless the
-    # rounds are 1 spp), so every kept round has the same spp.
-    first = render_image(mi, scene, integrator, 1, uint32_seed(seed, "round", 0))
-    t0 = time.perf_counter()
-    render_image(mi, scene, integrator, 4, uint32_seed(seed, "calibration"))
-    t_spp = max((time.perf_counter() - t0) / 4, 1e-6)
+    # Calibration: the first render also compiles the kernels, so it cannot time a sample.
+    # Warm renders of 4, 16, 64, ... spp follow until one takes ``calibration_share`` of the
+    # budget left: the difference of the last two is the time per sample without the fixed
+    # cost of a render (tens of ms for a Python integrator, which a small render is all of).
+    # Their samples are the same estimator's, chosen by the clock alone: kept in the image.
+    prior = [(1, render_image(mi, scene, integrator, 1, uint32_seed(seed, "round", 0)))]
+    timed: list[tuple[int, float]] = []
+    spp = 4
+    while True:
+        t0 = time.perf_counter()
+        prior.append((spp, render_image(mi, scene, integrator, spp,
+                                        uint32_seed(seed, "calibration", spp))))
+        timed.append((spp, time.perf_counter() - t0))
+        left = budget_s - (time.perf_counter() - t_start)
+        if timed[-1][1] >= calibration_share * max(left, 0.0) or 4 * spp > max_spp:
+            break
+        spp *= 4
+    if len(timed) >= 2:
+        (n0, t0_), (n1, t1_) = timed[-2], timed[-1]
+        t_spp = max((t1_ - t0_) / (n1 - n0), t1_ / n1 * 0.05, 1e-9)
+        fixed = max(t1_ - n1 * t_spp, 0.0)
+    else:
+        t_spp, fixed = max(timed[-1][1] / timed[-1][0], 1e-9), 0.0
     remaining = budget_s - (time.perf_counter() - t_start)
-    spp_round = int(np.clip(remaining / max(target_rounds, 1) / t_spp, 1, max_spp))
-    rounds = [first] if spp_round == 1 else []
+    per_round = remaining / max(target_rounds, 1) - fixed
+    spp_round = int(np.clip(per_round / t_spp, 1, max_spp))
+    rounds: list[np.ndarray] = []
+    t_round = fixed + spp_round * t_spp
     k = 1
     while True:
         elapsed = time.perf_counter() - t_start
         enough = len(rounds) >= min_rounds
-        if enough and elapsed + spp_round * t_spp > budget_s:
+        if enough and elapsed + t_round > budget_s:
             break
         t0 = time.perf_counter()
         rounds.append(render_image(mi, scene, integrator, spp_round,
                                    uint32_seed(seed, "round", k)))
-        t_spp = max((time.perf_counter() - t0) / spp_round, 1e-9)
+        t_round = max(time.perf_counter() - t0, 1e-9)
         k += 1
         if on_round is not None:
             on_round(len(rounds), spp_round)
-    return BudgetRun(rounds, spp_round, time.perf_counter() - t_start, t_pre)
+    return BudgetRun(rounds, spp_round, time.perf_counter() - t_start, t_pre, prior=prior)

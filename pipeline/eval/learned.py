@@ -144,7 +144,7 @@ class Ours(Method):
         if room["best_ratio"] * room["cost_floor"] > 1.0 - MIN_HEADROOM:
             run = render_budget(ec.mi, ec.scene, ec.path_integrator(), budget_s, seed, t_start,
                                 on_round=on_round)
-            run.prior = room["prior"]
+            run.prior += room["prior"]
             run.extra = {"gate": "path", "gate_reason": f"no headroom: a perfect first-bounce "
                          f"guide would keep {room['best_ratio']:.2f} of the variance at "
                          f"{room['cost_floor']:.2f}x the cost",

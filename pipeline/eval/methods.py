@@ -196,7 +196,7 @@ def _render_guided(ec: EvalContext, guide: PilotGuide, cfg: GuideConfig, budget_
     else:
         integrator = _guided(ec, guide)
     run = render_budget(ec.mi, ec.scene, integrator, budget_s, seed, t_start, on_round=on_round)
-    run.prior = prior
+    run.prior += prior
     run.extra = {**guide.stats, **decision}
     return run
 

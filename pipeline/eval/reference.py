@@ -1,4 +1,5 @@
-"""The reference image: Mitsuba's ``path`` at high spp, in rounds, cached (DESIGN.md section 8).
+"""The reference image: Mitsuba's ``path`` at high spp, in rounds, cached (DESIGN.md section 8);
+the irradiance reference the same way with the irradiance estimator.
 
 The cache key is the scene file's bytes (and the files it names, by size and modification time),
 the resolution, spp, max depth, variant and seed; the cached ``.npz`` holds the rounds, so the
@@ -35,15 +36,17 @@ def reference_key(scene_xml: Path, files: list[Path], resolution: tuple[int, int
 
 def reference_rounds(mi: Any, scene: Any, spp: int, max_depth: int, seed: int,
                      cache: Path | None, key: str, rounds: int = 16,
-                     on_round: Callable[[int], None] | None = None
+                     on_round: Callable[[int], None] | None = None, integrator: Any = None
                      ) -> tuple[np.ndarray, int, bool]:
     """(rounds (K, H, W, 3) float32, spp per round, from_cache). ``spp`` is split into
-    ``rounds`` rounds."""
+    ``rounds`` rounds. ``integrator``: what renders it (None: ``path``; another image, e.g.
+    irradiance, needs its own ``key``)."""
     path = Path(cache) / f"{key}.npz" if cache is not None else None
     if path is not None and path.is_file():
         with np.load(path) as z:
             return z["rounds"], int(z["spp_round"]), True
-    integrator = mi.load_dict({"type": "path", "max_depth": int(max_depth)})
+    if integrator is None:
+        integrator = mi.load_dict({"type": "path", "max_depth": int(max_depth)})
     per = max(1, int(spp) // rounds)
     out = []
     for k in range(rounds):

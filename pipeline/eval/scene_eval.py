@@ -7,11 +7,17 @@ run. The scene (Mitsuba 3 XML, legacy 0.6 XML, USD, or ``cornell-box``) is impor
 tests mean what they say). The budgets run in turn and, inside each budget, the methods in turn,
 so the machine's load drifts over all methods alike. Every method's first image at the largest
 budget goes into the report; its unbiasedness test pools the rounds of all its repeats there;
-each budget's repeats give the comparison with pt (``comparison``).
+each budget's repeats give the comparison with pt (``comparison``). The biased applications'
+methods (the fast preview and the irradiance image, ``applications``) are measured against
+their own reference (the path tracer's for the preview, the irradiance estimator's, rendered
+and cached here, for irradiance) and compared with their own Monte Carlo baseline; only the
+unbiased ones are tested for bias. A method that cannot run here (``MethodUnavailable``) is
+listed with the reason and the others go on.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -22,10 +28,15 @@ import numpy as np
 from tqdm import tqdm
 
 from pipeline.errors import InputError
+from pipeline.eval.applications import MethodUnavailable
 from pipeline.eval.context import EvalContext
 from pipeline.eval.methods import Oracle
 from pipeline.eval.registry import make_method
-from pipeline.manifest.method_names import LEARNED_KINDS, parse_method_name
+from pipeline.manifest.method_names import (
+    APPLICATION_BASELINES,
+    LEARNED_KINDS,
+    parse_method_name,
+)
 from pipeline.manifest.schema import EvalConfig, RenderConfig
 from pipeline.seeds import uint32_seed
 
@@ -142,6 +153,32 @@ def scene_and_reference(spec: str, out: Path, o: EvalConfig, run: SceneRun, cach
     return mi, scene, ref, ref_result
 
 
+def irradiance_reference(mi: Any, scene: Any, o: EvalConfig, run: SceneRun, cache: Path | None,
+                         key: str) -> tuple[Any, Any]:
+    """The irradiance reference (``render.gather`` with every direction traced, at
+    ``reference_spp``), cached beside the path reference: (``metrics.Rounds``,
+    ``report.ReferenceResult``)."""
+    from pipeline.eval import metrics, report
+    from pipeline.eval.reference import reference_rounds
+    from pipeline.render.gather import gather_integrator
+
+    t0 = time.perf_counter()
+    integrator = gather_integrator(o.depth(run.render), "irradiance")
+    with tqdm(total=16, desc="irradiance reference", unit="round",
+              disable=not run.progress) as bar:
+        rounds, per, cached = reference_rounds(
+            mi, scene, o.reference_spp, o.depth(run.render),
+            uint32_seed(run.seed, "irradiance-reference"), cache, key + "-irradiance",
+            on_round=lambda k: bar.update(1), integrator=integrator)
+        bar.update(16 - bar.n)
+    ref = metrics.Rounds(rounds)
+    return ref, report.ReferenceResult(
+        spp=int(rounds.shape[0] * per), rmse_estimate=metrics.rmse_estimate(ref),
+        extra={"rounds": int(rounds.shape[0]), "cached": cached,
+               "cache_key": key + "-irradiance",
+               "time_s": time.perf_counter() - t0 if not cached else None})
+
+
 def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Path | None
                    ) -> dict[str, Any]:
     """Evaluate every method of the settings ``o`` on scene ``spec``; write the report under
@@ -157,6 +194,14 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
         checkpoint = load_checkpoint(o.checkpoint)
     mi, scene, ref, ref_result = scene_and_reference(spec, out, o, run, cache)
     ref_mean = ref.mean
+    apps = {parse_method_name(m).application for m in o.methods}
+    # Each application's reference: the path tracer's image for renders and previews, the
+    # irradiance estimator's for irradiance.
+    refs = {"render": (ref, ref_result), "preview": (ref, ref_result)}
+    if "irradiance" in apps:
+        refs["irradiance"] = irradiance_reference(mi, scene, o, run, cache,
+                                                  ref_result.extra["cache_key"])
+    ref_means = {app: r.mean for app, (r, _) in refs.items()}
     w, h = (int(x) for x in scene.sensors()[0].film().size())
     seed, depth, progress = run.seed, o.depth(run.render), run.progress
 
@@ -166,9 +211,13 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
         ec.shared["checkpoint"] = checkpoint
     ec.pt_variance, ec.ref_luminance = metrics.luminance_variance(
         ref.stacked(), ref_result.spp / ref.count)
+    for app, mean in ref_means.items():
+        ec.shared[f"reference:{app}"] = mean
     methods = [make_method(m) for m in o.methods]
     # ``oracle`` guides on the partition ``ours`` chose in the same repeat: it runs after it.
-    methods.sort(key=lambda m: m.name == "oracle")
+    methods.sort(key=lambda m: m.name == "oracle" or getattr(m, "runs_after_ours", False))
+    app_of = {m.name: getattr(m, "application", "render") for m in methods}
+    unavailable: dict[str, str] = {}
     results, finals, tests, squares = [], {}, {}, {}
     budgets = sorted(float(b) for b in o.budgets)
     oracles = [m for m in methods if isinstance(m, Oracle)]
@@ -185,33 +234,47 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
         # Repeats outside, methods inside: the machine's drift falls on every method alike.
         for r in range(o.repeats):
             for m in methods:
+                if m.name in unavailable:
+                    continue
                 desc = f"{m.name} @ {budget:g}s" + (f" #{r + 1}" if o.repeats > 1 else "")
                 m_seed = uint32_seed(seed, "method", m.name, budget, *((r,) if r else ()))
                 with tqdm(desc=desc, unit="round", disable=not progress) as bar:
-                    done = m.run(ec, budget, m_seed, on_round=lambda k, spp: bar.update(1))
+                    try:
+                        done = m.run(ec, budget, m_seed, on_round=lambda k, spp: bar.update(1))
+                    except MethodUnavailable as e:
+                        unavailable[m.name] = str(e)
+                        print(f"{spec}: {m.name}: {e}; the other methods go on", file=sys.stderr)
+                        continue
                 img = done.image
-                err = metrics.rmse(img, ref_mean)
+                app_ref = ref_means[app_of[m.name]]
+                err = metrics.rmse(img, app_ref)
                 runs[m.name].append(report.MethodResult(
                     m.name, budget, done.time_s, done.spp, err,
-                    metrics.rmse_trimmed(img, ref_mean),
+                    metrics.rmse_trimmed(img, app_ref),
                     # The reference's own noise adds about its rmse_estimate to every method's
                     # rMSE (E (x - ref)^2 = var x + var ref): without it, ratios are not
                     # squeezed to 1.
-                    extra={"rmse_excess": max(err - ref_result.rmse_estimate, 0.0),
+                    extra={"rmse_excess": max(err - refs[app_of[m.name]][1].rmse_estimate,
+                                              0.0),
                            "rounds": len(done.rounds), "spp_round": done.spp_round,
                            "preprocess_s": done.preprocess_s, "repeat": r, **done.extra}))
                 if last:
                     # Every repeat's rounds are independent draws of the same unbiased
                     # estimator: the test pools them (more samples see more of a heavy tail).
-                    test_rounds[m.name] += done.rounds
+                    # The biased applications (a field's gather, a denoiser) are not tested.
+                    if getattr(m, "unbiased", True):
+                        test_rounds[m.name] += done.rounds
                     test_spp[m.name] += done.spp_round * len(done.rounds)
                     if r == 0:
                         finals[m.name] = img
                         sq = m.guide_square(ec)
                         if sq is not None:
                             squares[m.name] = sq
-        base = runs.get(report.BASELINE, [])
         for m in methods:
+            if not runs[m.name]:
+                continue
+            base_name = APPLICATION_BASELINES[app_of[m.name]]
+            base = runs.get(base_name, [])
             errs = [x.rmse for x in runs[m.name]]
             res = _median_run(runs[m.name])
             res.extra["comparison"] = (
@@ -219,27 +282,39 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
                     errs, [x.rmse for x in base], seed=uint32_seed(seed, "boot"),
                     trimmed=([x.rmse_trimmed for x in runs[m.name]],
                              [x.rmse_trimmed for x in base]))
-                if base and m.name != report.BASELINE else comparison.summarize(errs))
+                if base and m.name != base_name else comparison.summarize(errs))
             results.append(res)
     variants: dict[str, dict[str, Any]] = {}
     for name, rounds in test_rounds.items():
         if len(rounds) >= 2:
             r = metrics.Rounds(np.stack(rounds))
-            spp = (test_spp[name], ref_result.spp)
+            app_rounds, app_result = refs[app_of[name]]
+            spp = (test_spp[name], app_result.spp)
             tests[name] = metrics.unbiasedness_test(
-                r, ref, o.test_block, o.test_alpha, luminance=o.test_luminance,
+                r, app_rounds, o.test_block, o.test_alpha, luminance=o.test_luminance,
                 spp=spp if o.test_floor else None)
             # The same rounds under the other configurations of the test, for comparison.
             variants[name] = {
                 metrics.unbiasedness_config_name((b, lum, fl)):
-                metrics.unbiasedness_test(r, ref, b, o.test_alpha, luminance=lum,
+                metrics.unbiasedness_test(r, app_rounds, b, o.test_alpha, luminance=lum,
                                           spp=spp if fl else None)
                 for b, lum, fl in metrics.parse_unbiasedness_configs(TEST_VARIANTS)}
-    adequacy = reference_adequacy(ref_result.rmse_estimate, results, budgets[-1])
+    adequacy = reference_adequacy(ref_result.rmse_estimate,
+                                  [x for x in results if app_of[x.name] != "irradiance"],
+                                  budgets[-1])
     if not adequacy["adequate"]:
-        import sys
-
         print(f"{spec}: {adequacy['message']}", file=sys.stderr)
+    applications = {}
+    for app in sorted({app_of[x.name] for x in results}):
+        app_ref = refs[app][1]
+        applications[app] = {
+            "baseline": APPLICATION_BASELINES[app],
+            "methods": [m.name for m in methods if app_of[m.name] == app and runs[m.name]],
+            "reference": app_ref.to_json(),
+            "reference_image": "reference" if app != "irradiance" else "reference-irradiance",
+            "reference_adequacy": reference_adequacy(
+                app_ref.rmse_estimate, [x for x in results if app_of[x.name] == app],
+                budgets[-1])}
     rep = report.build_report(
         spec, ref_result, results, tests, resolution=(w, h), max_depth=depth, pixel=pixel,
         extra={"options": {"reference_spp": o.reference_spp, "seed": seed,
@@ -252,8 +327,14 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
                            "test": {"block": o.test_block, "luminance": o.test_luminance,
                                     "floor": o.test_floor, "alpha": o.test_alpha}},
                "oracle_gt_s": ec.oracle_s, "unbiasedness_variants": variants,
-               "nee": o.nee, "reference_adequacy": adequacy})
-    written = report.write_report(out, rep, finals, ref_mean, squares, pixel)
+               "nee": o.nee, "reference_adequacy": adequacy,
+               "applications": applications, "unavailable": unavailable})
+    extra_refs = {"reference-irradiance": ref_means["irradiance"]} if "irradiance" in refs else {}
+    written = report.write_report(out, rep, finals, ref_mean, squares, pixel,
+                                  references=extra_refs,
+                                  image_reference={n: applications[a]["reference_image"]
+                                                   for n, a in app_of.items()
+                                                   if a in applications})
     if ec.shared.get("ours:ran"):
         from pipeline.eval.report.partition import write_partition
 

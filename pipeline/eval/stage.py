@@ -5,7 +5,8 @@ report) into its task folder. The tasks are timed, so they run one at a time in 
 with every core (``exclusive``), whatever ``--workers`` says. References are cached in
 ``<run>/eval/.reference-cache/`` by (scene, resolution, spp, depth), across reruns. ``finalize``
 writes ``summary.json`` and ``summary.md``: per scene and budget each method's rMSE and its ratio
-to ``pt``, and each method's unbiasedness test.
+to its baseline (``pt``; for the preview and irradiance methods, their application's Monte Carlo
+image), and each method's unbiasedness test.
 """
 
 from __future__ import annotations
@@ -45,7 +46,8 @@ class EvalStage(Stage):
     name = "eval"
     depends_on = ("scenegen",)
     code_packages = ("pipeline.render", "pipeline.directions", "pipeline.storage",
-                     "pipeline.scenes", "pipeline.adaptive", "pipeline.networks")
+                     "pipeline.scenes", "pipeline.adaptive", "pipeline.networks",
+                     "pipeline.groundtruth")
     exclusive = True
 
     def dependencies(self, manifest: Manifest) -> tuple[str, ...]:
@@ -95,26 +97,38 @@ class EvalStage(Stage):
                    for tid, f in sorted(outputs.tasks.items())}
         summary: dict[str, Any] = {"manifest": manifest.name, "scenes": {}}
         lines = [f"# Evaluation summary: {manifest.name}", "",
-                 "rMSE (ratio to pt) per scene, method and budget; unbiasedness test result.", ""]
+                 "rMSE of the median run (its ratio to the baseline: pt, or the preview's and the "
+                 "irradiance's Monte Carlo image; with repeats, the ratio of the mean rMSEs in "
+                 "brackets) per scene, method and budget; unbiasedness test result.", ""]
         for tid, rep in reports.items():
-            pt = {e["budget_s"]: float(e["rmse"]) for e in rep["methods"].get("pt", [])}
+            apps = rep.get("applications") or {}
+            baseline = {n: info["baseline"] for info in apps.values() for n in info["methods"]}
             rows = {}
             budgets = rep["budgets"]
-            lines += [f"## {tid}", "", "| method | " + " | ".join(f"{b:g} s" for b in budgets)
-                      + " | unbiased |", "|---|" + "---:|" * len(budgets) + "---|"]
+            lines += [f"## {tid}", "", "| method | baseline | "
+                      + " | ".join(f"{b:g} s" for b in budgets)
+                      + " | unbiased |", "|---|---|" + "---:|" * len(budgets) + "---|"]
             for name, entries in rep["methods"].items():
-                cells, ratios = [], []
+                base_name = baseline.get(name, "pt")
+                base = {e["budget_s"]: float(e["rmse"])
+                        for e in rep["methods"].get(base_name, [])}
+                cells, ratios, of_means = [], [], []
                 for e in entries:
                     r = float(e["rmse"])
-                    ratio = r / pt[e["budget_s"]] if pt.get(e["budget_s"], 0) > 0 else None
+                    ratio = r / base[e["budget_s"]] if base.get(e["budget_s"], 0) > 0 else None
                     ratios.append(ratio)
-                    cells.append(f"{r:.3g}" + (f" ({ratio:.2f})" if ratio is not None else ""))
+                    mean_ratio = (e.get("comparison") or {}).get("ratio_of_means")
+                    of_means.append(None if mean_ratio is None else float(mean_ratio))
+                    cells.append(f"{r:.3g}" + (f" ({ratio:.2f})" if ratio is not None else "")
+                                 + (f" [{float(mean_ratio):.2f}]" if mean_ratio is not None
+                                    else ""))
                 test = rep.get("unbiasedness", {}).get(name, {})
                 ok = test.get("passed")
-                rows[name] = {"rmse": [float(e["rmse"]) for e in entries], "ratio_to_pt": ratios,
+                rows[name] = {"rmse": [float(e["rmse"]) for e in entries], "baseline": base_name,
+                              "ratio_to_baseline": ratios, "ratio_of_means": of_means,
                               "time_s": [float(e["time_s"]) for e in entries],
                               "unbiased": ok, "min_p": test.get("min_p")}
-                lines.append(f"| {name} | " + " | ".join(cells) + " | "
+                lines.append(f"| {name} | {base_name} | " + " | ".join(cells) + " | "
                              + ("-" if ok is None else ("passed" if ok else "REJECTED")) + " |")
             lines.append("")
             summary["scenes"][tid] = {"budgets": budgets, "methods": rows,

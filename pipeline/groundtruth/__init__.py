@@ -3,7 +3,8 @@
 Per scene variant and image crop: G-buffer features at the first non-specular vertex of each
 pixel, tile frames, the ground-truth incident radiance field of every valid pixel on a G x G grid
 over its tile-frame square, and sparse sample buffers at every (samples per block, depth) pair.
-``dataset`` is what later stages read.
+``dataset`` is what later stages read; ``trace_fields`` is what the evaluation's oracles of
+the preview and the irradiance trace their GT with.
 """
 
 from pipeline.groundtruth.dataset import (
@@ -15,7 +16,7 @@ from pipeline.groundtruth.dataset import (
     split_crops,
 )
 from pipeline.groundtruth.features import G_LAYERS
-from pipeline.groundtruth.field import block_means
+from pipeline.groundtruth.field import block_means, trace_fields
 
 __all__ = ["G_LAYERS", "Buffer", "Crop", "TileFrame", "block_means", "crop_splits", "open_crop",
-           "split_crops"]
+           "split_crops", "trace_fields"]

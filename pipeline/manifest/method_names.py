@@ -2,7 +2,9 @@
 
 ``pt``, ``sdtree``, ``samples[-TOKEN...]`` and ``oracle-dD[-TOKEN...]`` (D in ``ORACLE_DEPTHS``);
 the learned ones: ``ours`` (Algorithm 2 and the R-network), ``ours-r-only`` (the R-network on
-uniform blocks) and ``oracle`` (the GT field on the partition ``ours`` chose).
+uniform blocks) and ``oracle`` (the GT field on the partition ``ours`` chose); and the
+methods of the biased applications (``APPLICATIONS``: the fast preview and the irradiance image;
+``ours-*`` and ``oracle-*`` also with the suffix ``-indirect``).
 A token changes how that method's per-pixel guide is made and used (``guide_token``). The
 grammar lives here, below the stages, so that checking a manifest does not import the
 evaluation; ``pipeline.eval.methods`` makes the methods from the parsed names.
@@ -19,6 +21,18 @@ LEARNED = ("ours", "ours-r-only", "oracle")
 """The methods of the trained networks (and the limit of ``ours``: ``oracle``)."""
 LEARNED_KINDS = ("ours", "ours-r-only", "learned-oracle")
 """Their ``MethodName.kind`` (``oracle-dD`` is kind "oracle")."""
+APPLICATIONS = {
+    "preview": ("ours-preview", "oracle-preview", "oidn-preview", "pt-preview"),
+    "irradiance": ("ours-irradiance", "oracle-irradiance", "oidn-irradiance", "mc-irradiance"),
+}
+"""The biased applications of the reconstructed field (paper section 7.3) and their methods:
+the learned field, the GT field on its partition, OIDN on the Monte Carlo image of the same
+time, and that raw image (the first is the baseline of each application's table: the last)."""
+INDIRECT = "indirect"
+"""The suffix of an application's ``ours``/``oracle`` whose field holds indirect light only,
+direct light by next-event estimation at the vertex (e.g. ``ours-preview-indirect``)."""
+APPLICATION_BASELINES = {"render": "pt", "preview": "pt-preview", "irradiance": "mc-irradiance"}
+"""The method each application's ratios are to."""
 ORACLE_DEPTHS = (1, 2, 3)
 """The uniform partition depths an oracle can have."""
 TARGETS = ("T", "L")
@@ -57,12 +71,14 @@ class MethodName:
     """A parsed method name."""
 
     kind: str
-    """One of "pt", "sdtree", "samples", "oracle" (an ``oracle-dD``), or of
-    ``LEARNED_KINDS``."""
+    """One of "pt", "sdtree", "samples", "oracle" (an ``oracle-dD``), of ``LEARNED_KINDS``,
+    or "ours"/"oracle"/"oidn"/"mc" of an application."""
     depth: int | None = None
     """An oracle's partition depth."""
     tokens: tuple[str, ...] = ()
     """The guide tokens of an oracle or ``samples``."""
+    application: str = "render"
+    """"render" (an unbiased image), or a key of ``APPLICATIONS``."""
 
 
 def parse_method_name(name: str) -> MethodName:
@@ -70,6 +86,13 @@ def parse_method_name(name: str) -> MethodName:
     guide token."""
     if name == "pt":
         return MethodName("pt")
+    for app, names in APPLICATIONS.items():
+        if name in names:
+            kind = name.split("-")[0]
+            return MethodName("mc" if kind == "pt" else kind, application=app)
+        base, _, suffix = name.rpartition("-")
+        if suffix == INDIRECT and base in names[:2]:
+            return MethodName(base.split("-")[0], tokens=(INDIRECT,), application=app)
     if name == "samples" or name.startswith("samples-"):
         tokens = tuple(name.split("-")[1:])
         for t in tokens:

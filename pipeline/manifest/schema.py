@@ -398,8 +398,11 @@ class EvalConfig(Section):
                                  description="Time budgets in seconds (error against time).")
     methods: list[str] = Field(
         ["pt", "sdtree", "oracle-d1", "oracle-d2", "oracle-d3", "samples"], min_length=1,
-        description="Methods (pipeline.eval.methods): pt, sdtree, oracle-d1..3, samples, and "
-        "the learned ours, ours-r-only and oracle (the GT on the partition ours chose).")
+        description="Methods (pipeline.eval.methods): pt, sdtree, oracle-d1..3, samples, "
+        "the learned ours, ours-r-only and oracle (the GT on the partition ours chose), and the "
+        "biased applications' ours-preview, oracle-preview, oidn-preview, pt-preview, "
+        "ours-irradiance, oracle-irradiance, oidn-irradiance, mc-irradiance (ours-* and "
+        "oracle-* also as *-indirect: the field of indirect light, direct light by NEE).")
     nee: Literal["on", "off"] = Field("on", description="Next-event estimation in every method "
                                       "(off: light is found by sampled directions only, the "
                                       "paper's stress setting); the reference is the same.")
@@ -410,6 +413,8 @@ class EvalConfig(Section):
                                      "take more than this share of the budget.")
     r_only_spb: int = Field(16, ge=1, le=1024, description="'ours-r-only': samples per block "
                             "of its uniform 4 x 4 blocks.")
+    oidn_aux_spp: int = Field(8, ge=1, le=1024, description="'oidn-*': jittered rays a pixel "
+                              "of the albedo and normal buffers (their time counted).")
     oracle_spl: int = Field(2, ge=1, le=64, description="Oracle pilot samples per depth-3 leaf.")
     samples_depth: int = Field(2, ge=1, le=3, description="'samples': uniform partition depth.")
     samples_spl: int = Field(2, ge=1, le=64, description="'samples': samples per block.")
@@ -463,7 +468,9 @@ class EvalConfig(Section):
                 bad.append(m)
         if bad or len(set(v)) != len(v):
             raise ValueError(f"unknown or repeated methods {bad or v} (known: {list(METHODS)}, "
-                             "oracle-dD-L, oracle-dD-vertex, oracle-dD-tile, ...)")
+                             "oracle-dD-L, oracle-dD-vertex, oracle-dD-tile, ..., ours, "
+                             "ours-r-only, oracle, and the applications' ours-preview, "
+                             "oidn-preview, ..., mc-irradiance)")
         return v
 
 

@@ -61,22 +61,34 @@ def first_vertex(mi: Any, scene: Any, film_uv: Any, sampler: Any,
     """Trace camera rays through film positions ``film_uv`` (mi.Point2f in [0, 1]^2) to their
     first non-specular vertex, in Dr.Jit (nothing is evaluated). ``sampler`` must be seeded for
     the width of ``film_uv``; it draws the delta-lobe choices."""
+    sensor = scene.sensors()[0]
+    ray, _ = sensor.sample_ray(0.0, 0.5, film_uv, mi.Point2f(0.5, 0.5))
+    return chain_vertex(mi, scene, ray, sampler, max_chain)
+
+
+def chain_vertex(mi: Any, scene: Any, ray: Any, sampler: Any, max_chain: int = 8,
+                 active: Any = True, environment: bool = False) -> FirstVertexDr:
+    """``first_vertex`` of given camera rays (``ray``; lanes where ``active``). With
+    ``environment``, ``emitted`` also holds the environment's radiance where the chain escapes
+    (what the camera sees of the sky; the dataset's features leave it out)."""
     import drjit as dr
 
-    sensor = scene.sensors()[0]
-    n = dr.width(film_uv)
-    ray, _ = sensor.sample_ray(0.0, 0.5, film_uv, mi.Point2f(0.5, 0.5))
     ray = mi.Ray3f(ray)
+    n = dr.width(ray.o)
     throughput = mi.Spectrum(1.0)
     emitted = mi.Spectrum(0.0)
     depth = mi.Float(0.0)
-    active = mi.Bool(True)
+    active = mi.Bool(active)
     found = mi.Bool(False)
     ctx = mi.BSDFContext()
     si_found = dr.zeros(mi.SurfaceInteraction3f, n)
     for _ in range(max_chain + 1):
         si = scene.ray_intersect(ray, active)
         hit = active & si.is_valid()
+        if environment:
+            miss = active & ~si.is_valid()
+            env = si.emitter(scene, miss)
+            emitted += dr.select(miss & (env != None), throughput * env.eval(si, miss), 0.0)  # noqa: E711
         emitter = si.emitter(scene, hit)
         emitted += dr.select(hit & (emitter != None), throughput * emitter.eval(si, hit), 0.0)  # noqa: E711
         # An emitter hit ends the chain: the field of a pixel that sees a light is not guided.

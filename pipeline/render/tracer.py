@@ -8,8 +8,9 @@ first hit included. Tracing incident radiance this way costs no more than render
 section 10).
 
 ``max_depth`` follows Mitsuba's convention for the traced ray: 1 counts only emitters hit by it,
-2 adds direct light at its hit, and so on. A first-bounce field of a camera path of depth D uses
-D - 1.
+2 adds direct light at its hit, and so on. With ``indirect`` the emission of the first hit is
+left out (what next-event estimation at ``x`` samples instead). A first-bounce field of a
+camera path of depth D uses D - 1.
 
 Rays go in batches of at most ``rays_per_batch``; batch b of a call with seed s uses the sampler
 seed ``uint32_seed(s, "tracer-batch", b)``: the same inputs and seed give the same values (on the
@@ -30,7 +31,7 @@ class IncidentRadianceTracer:
     """Traces L_i (RGB) in a scene; call after ``init_mitsuba``."""
 
     def __init__(self, scene: Any, max_depth: int, rays_per_batch: int = 1 << 20,
-                 rr_depth: int = 5) -> None:
+                 rr_depth: int = 5, indirect: bool = False) -> None:
         import drjit as dr
         import mitsuba as mi
 
@@ -40,6 +41,9 @@ class IncidentRadianceTracer:
         self.scene = scene
         self.max_depth = int(max_depth)
         self.rays_per_batch = int(rays_per_batch)
+        self.indirect = bool(indirect)
+        """True: leave out the emission of what each ray hits first (an emitter, the
+        environment): the light that next-event estimation at ``x`` samples instead."""
         self.integrator = mi.load_dict(
             {"type": "path", "max_depth": self.max_depth, "rr_depth": int(rr_depth)})
         self.sampler = mi.load_dict({"type": "independent"})
@@ -87,4 +91,18 @@ class IncidentRadianceTracer:
         mag = dr.mulsign(mag, dr.dot(n, w))
         ray = mi.RayDifferential3f(mi.Ray3f(dr.fma(mag, n, p), w))
         radiance, _, _ = self.integrator.sample(self.scene, sampler, ray, None, active)
+        if self.indirect:
+            # The path tracer counts the first hit's emission in full: the same intersection
+            # (no random number) gives exactly what to take away.
+            radiance = radiance - first_hit_emission(self.scene, ray, active)
         return dr.select(active, radiance, 0.0)
+
+
+def first_hit_emission(scene: Any, ray: Any, active: Any) -> Any:
+    """The radiance emitted toward the ray's origin by what it hits first (an area emitter, or
+    the environment where it escapes); 0 elsewhere."""
+    import drjit as dr
+
+    si = scene.ray_intersect(ray, active)
+    em = si.emitter(scene, active)
+    return dr.select(active & (em != None), em.eval(si, active), 0.0)  # noqa: E711

@@ -50,6 +50,23 @@ def test_partition_values_average_over_leaves():
     assert np.isclose(out.mean(), fine.mean())  # leaves of equal-area cells keep the integral
 
 
+def test_partition_grid_averages_each_channel_over_the_leaves():
+    """The RGB grid (rows u, columns v) of the preview on a partition: each leaf's cells hold
+    the leaf's mean, per channel."""
+    from pipeline.adaptive.guide import LearnedField, partition_grid
+
+    st = _state([(1, 3, 3), (2, 13, 13)])
+    lmap = leaf_map(st, 3)
+    grid = np.random.default_rng(1).random((2, 64, 64, 3)).astype(np.float32)
+    field = LearnedField(3, np.zeros((2, 4096)), np.ones(2, bool), np.zeros((2, 3)), [lmap],
+                         np.zeros(2, np.int64), np.zeros(2), np.array([len(st.leaf_keys())]))
+    out = partition_grid(field, grid)
+    for j in (0, int(lmap[13, 13]), int(lmap.max())):
+        cells = lmap == j
+        assert np.allclose(out[:, cells], grid[:, cells].mean(1, keepdims=True), atol=1e-6)
+    assert np.allclose(out.mean(axis=(1, 2)), grid.mean(axis=(1, 2)), atol=1e-5)
+
+
 def test_field_alpha_bounds_and_invalid_pixels(mi):
     from pipeline.adaptive.guide import field_alpha
     from tests.render.cornell import cornell

@@ -23,9 +23,14 @@ def ctx(mi):
 
 
 @pytest.mark.slow
-def test_ours_runs_algorithm2_and_counts_it(ctx):
+def test_ours_runs_algorithm2_and_counts_it(ctx, monkeypatch):
+    import pipeline.eval.learned as learned
     from pipeline.eval.learned import Ours
 
+    # The headroom probe decides on measured times (its own test is below): here it lets
+    # Algorithm 2 run whatever the machine's load.
+    monkeypatch.setattr(learned, "headroom", lambda ec, seed: {
+        "best_ratio": 0.0, "cost_floor": 1.0, "prior": [], "seconds": 0.0})
     ec = ctx(ours_max_fraction=1.0, gate=False)
     run = Ours().run(ec, 6.0, seed=1)
     x = run.extra

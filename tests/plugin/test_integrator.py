@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.stats import sidak, two_sided_p
+from tests.stats import block_z, sidak, two_sided_p
 
 RES, BLOCK, DEPTH = 16, 4, 5
 
@@ -25,13 +25,7 @@ def _stack(mi, scene, integrator, seed0: int, k: int = 16, spp: int = 512) -> np
 
 
 def _block_z(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    def stats(x):
-        k, nb = x.shape[0], RES // BLOCK
-        m = x.reshape(k, nb, BLOCK, nb, BLOCK, 3).mean(axis=(2, 4)).reshape(k, -1)
-        return m.mean(0), m.var(0, ddof=1) / k
-
-    (ma, va), (mb, vb) = stats(a), stats(b)
-    return (ma - mb) / np.sqrt(va + vb)
+    return block_z(a, b, BLOCK)
 
 
 @pytest.mark.slow

@@ -9,7 +9,7 @@ from pipeline.directions import blocks as B
 from pipeline.directions.guiding import LeafDistribution
 from pipeline.directions.hierarchy import Hierarchy
 from pipeline.directions.square import square_to_local
-from tests.stats import sidak, two_sided_p
+from tests.stats import block_z, sidak, two_sided_p
 
 RES, BLOCK, DEPTH = 16, 4, 5
 RENDERS, SPP = 16, 1024
@@ -38,16 +38,7 @@ def _renders(mi, scene, integrator, seed0: int, k: int = RENDERS, spp: int = SPP
 
 def _block_z(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """z-scores of per-block, per-channel means of two stacks of independent renders."""
-    def stats(x):
-        k = x.shape[0]
-        nb = RES // BLOCK
-        m = x.reshape(k, nb, BLOCK, nb, BLOCK, 3).mean(axis=(2, 4)).reshape(k, -1)
-        return m.mean(0), m.var(0, ddof=1) / k
-
-    (ma, va), (mb, vb) = stats(a), stats(b)
-    se = np.sqrt(va + vb)
-    z = np.where(se > 0, (ma - mb) / np.where(se > 0, se, 1.0), np.where(ma == mb, 0.0, np.inf))
-    return z
+    return block_z(a, b, BLOCK)
 
 
 def _passes(z: np.ndarray, tests: int) -> bool:

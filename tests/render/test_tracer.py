@@ -131,3 +131,18 @@ def test_first_bounce_estimate_matches_mitsuba_path_tracer(mi):
     z = (ours_mean - ref_mean) / np.sqrt(ours_se2 + ref_se2)
     assert np.all(np.isfinite(z))
     assert two_sided_p(z).min() > sidak(0.01, z.size), z
+
+
+def test_indirect_leaves_out_exactly_the_first_hits_emission(mi):
+    """``indirect`` with the same seed: the full radiance minus the emission of the first hit,
+    to rounding (no random number is spent on the extra intersection); inside the emitting
+    sphere at depth 1 nothing is left, at depth 3 the two reflected orders."""
+    le, rho = [1.0, 2.0, 30.0], 0.5
+    scene = _emitting_sphere(mi, le, rho)
+    p, n, w = _rays(np.random.default_rng(3), 20_000)
+    full = IncidentRadianceTracer(scene, max_depth=3).trace(p, n, w, seed=5)
+    ind = IncidentRadianceTracer(scene, max_depth=3, indirect=True).trace(p, n, w, seed=5)
+    assert np.allclose(full - ind, le, rtol=1e-4, atol=1e-4)
+    one = IncidentRadianceTracer(scene, max_depth=1, indirect=True).trace(p, n, w, seed=5)
+    assert np.allclose(one, 0.0, atol=1e-4)
+    assert np.allclose(ind.mean(0), np.array(le) * (rho + rho ** 2), rtol=0.02)

@@ -72,15 +72,18 @@ def guide_image(square: np.ndarray, vrange: tuple[float, float] | None) -> np.nd
     return np.ascontiguousarray(rgb[idx][:, idx])
 
 
-def error_vs_time(path: Path, report: Mapping[str, Any]) -> None:
-    """The rMSE-against-time plot of ``report`` as a PNG at ``path``: points with an rMSE of
-    inf, NaN or 0 are not plotted and the legend says how many; the reference's own rMSE
-    estimate is a dashed line."""
+def error_vs_time(path: Path, report: Mapping[str, Any], names: list[str] | None = None,
+                  application: str | None = None) -> None:
+    """The rMSE-against-time plot of ``report`` (its methods ``names``; None: all) as a PNG at
+    ``path``: points with an rMSE of inf, NaN or 0 are not plotted and the legend says how
+    many; the reference's own rMSE estimate (``application``'s, if given) is a dashed line."""
     fig = Figure(figsize=(6.4, 4.8), dpi=100)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     plotted = 0
     for name, entries in report["methods"].items():
+        if names is not None and name not in names:
+            continue
         # Over repeats the curve is the mean rMSE (a user's expected error) at the mean time.
         pts = [(number(e.get("time_s")), number((e.get("comparison") or {}).get("rmse_mean",
                                                                           e.get("rmse"))))
@@ -94,6 +97,8 @@ def error_vs_time(path: Path, report: Mapping[str, Any]) -> None:
         ax.plot([t for t, _ in good], [e for _, e in good], marker="o", label=label)
         plotted += 1
     ref = report.get("reference", {})
+    if application is not None and application in (report.get("applications") or {}):
+        ref = report["applications"][application]["reference"]
     ref_err = number(ref.get("rmse_estimate"))
     if math.isfinite(ref_err) and ref_err > 0:
         ax.axhline(ref_err, color="gray", linestyle="--",
@@ -106,9 +111,34 @@ def error_vs_time(path: Path, report: Mapping[str, Any]) -> None:
     ax.set_yscale("log")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("rMSE")
-    ax.set_title(f"{report['scene']}: rMSE against time")
+    what = "" if application in (None, "render") else f" ({application})"
+    ax.set_title(f"{report['scene']}{what}: rMSE against time")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="small")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def side_by_side(path: Path, title: str, columns: list[tuple[str, np.ndarray,
+                                                            np.ndarray | None]]) -> None:
+    """One PNG with a column per ``(label, tone-mapped image, false-colour error or None)``:
+    the images on the top row, their errors under them (the reference has none)."""
+    n = len(columns)
+    h, w = columns[0][1].shape[:2]
+    scale = max(1.0, 160.0 / max(w, 1))
+    fig = Figure(figsize=(n * w * scale / 100 + 0.2 * n, 2 * h * scale / 100 + 0.9), dpi=100)
+    FigureCanvasAgg(fig)
+    for j, (label, image, error) in enumerate(columns):
+        for i, img in enumerate((image, error)):
+            ax = fig.add_subplot(2, n, i * n + j + 1)
+            ax.set_axis_off()
+            if img is not None:
+                ax.imshow(img, interpolation="nearest")
+            if i == 0:
+                ax.set_title(label, fontsize="small")
+    fig.suptitle(f"{title}; bottom: relative error, log {ERROR_RANGE[0]:g} .. "
+                 f"{ERROR_RANGE[1]:g}", fontsize="small")
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     atomic_write_bytes(path, buf.getvalue())

@@ -1,6 +1,7 @@
 """report.md: the one-page summary of a scene's report, from the dict ``write_report`` writes.
 
-An equal-time rMSE table with the ratio to ``BASELINE``, with repeats the comparison over them
+An equal-time rMSE table per application (the renders: the ratio to ``BASELINE``; the preview
+and the irradiance image: to their own Monte Carlo baselines), with repeats the comparison over them
 (mean, median, ratio of means with its paired bootstrap interval) and every run's ratio, the spp
 and measured times, the unbiasedness results, and links to the images and figures.
 """
@@ -29,16 +30,16 @@ def _g(v: Any) -> str:
 
 
 def _repeats_table(cells: Mapping[str, Mapping[float, Mapping[str, Any]]], budgets: list[float],
-                   head: str, rule: str) -> list[str]:
+                   head: str, rule: str, baseline: str = BASELINE) -> list[str]:
     """With repeated runs: each run's rMSE ratio to the baseline's run of the same repeat (run in
     turn with it, so under the same load), per method and budget; [] without repeats."""
     if not any("repeats" in e for row in cells.values() for e in row.values()):
         return []
-    base = cells.get(BASELINE, {})
+    base = cells.get(baseline, {})
     lines = ["", "Each cell above is the median-rMSE run. Every run's rMSE ratio to the "
-             f"{BASELINE} run of the same repeat:", "", head, rule]
+             f"{baseline} run of the same repeat:", "", head, rule]
     for name, row in cells.items():
-        if name == BASELINE:
+        if name == baseline:
             continue
         out = []
         for b in budgets:
@@ -54,13 +55,14 @@ def _repeats_table(cells: Mapping[str, Mapping[float, Mapping[str, Any]]], budge
 
 
 def _comparison_table(cells: Mapping[str, Mapping[float, Mapping[str, Any]]],
-                      budgets: list[float], head: str, rule: str) -> list[str]:
+                      budgets: list[float], head: str, rule: str,
+                      baseline: str = BASELINE) -> list[str]:
     """With repeated runs: mean and median rMSE over the repeats, the ratio of means to the
     baseline with its paired bootstrap interval, and whether the difference is resolved."""
     comps = {name: {b: e.get("comparison") for b, e in row.items()} for name, row in cells.items()}
     if not any(c and c.get("repeats", 1) > 1 for row in comps.values() for c in row.values()):
         return []
-    lines = ["", f"## Over the repeats: mean rMSE (median), and the ratio of means to {BASELINE} "
+    lines = ["", f"## Over the repeats: mean rMSE (median), and the ratio of means to {baseline} "
              "with its paired bootstrap interval", "", head, rule]
     needs = []
     for name, row in comps.items():
@@ -85,11 +87,42 @@ def _comparison_table(cells: Mapping[str, Mapping[float, Mapping[str, Any]]],
             out.append(text)
         lines.append(f"| {name} | " + " | ".join(out) + " |")
     if needs:
-        n = max(comps[BASELINE][budgets[0]]["repeats"] if comps.get(BASELINE) else 0, 1)
+        first = (comps.get(baseline) or {}).get(budgets[0])
+        n = max(first["repeats"] if first else 0, 1)
         lines += ["", f"With this spread, resolving a 15 % difference takes about "
                   f"{int(np.median(needs))} repeats (median over methods and budgets; "
                   f"{max(needs)} at most); this run has {n}."]
     return lines
+
+
+def _tables(cells: Mapping[str, Mapping[float, Mapping[str, Any]]], budgets: list[float],
+            head: str, rule: str, baseline: str) -> list[str]:
+    """The equal-time rMSE table of ``cells`` with ratios to ``baseline``, the comparison over
+    the repeats, every run's ratio, and the spp with the measured times."""
+    base = cells.get(baseline)
+    title = f"rMSE at equal time (ratio to {baseline})" if base else "rMSE at equal time"
+    lines = [f"## {title}", "", head, rule]
+    for name, row in cells.items():
+        out = []
+        for b in budgets:
+            e = row.get(b)
+            if e is None:
+                out.append("-")
+                continue
+            text = _g(e["rmse"])
+            pt = number(base[b]["rmse"]) if base and b in base else math.nan
+            if math.isfinite(pt) and pt > 0:
+                text += f" ({number(e['rmse']) / pt:.3g})"
+            out.append(text)
+        lines.append(f"| {name} | " + " | ".join(out) + " |")
+    lines += _comparison_table(cells, budgets, head, rule, baseline)
+    lines += _repeats_table(cells, budgets, head, rule, baseline)
+    lines += ["", "## Samples per pixel (measured time)", "", head, rule]
+    for name, row in cells.items():
+        out = [f"{row[b]['spp']} ({number(row[b]['time_s']):.3g} s)" if b in row else "-"
+               for b in budgets]
+        lines.append(f"| {name} | " + " | ".join(out) + " |")
+    return lines + [""]
 
 
 def markdown(report: Mapping[str, Any], names: list[str], images: set[str],
@@ -107,8 +140,9 @@ def markdown(report: Mapping[str, Any], names: list[str], images: set[str],
         facts.append(f"guide pixel (x, y) = ({report['pixel'][0]}, {report['pixel'][1]})")
     if facts:
         lines += ["- " + ", ".join(facts)]
-    lines += [f"- reference: {ref['spp']} spp, its own estimated rMSE {_g(ref['rmse_estimate'])}",
-              ""]
+    lines += [f"- reference: {ref['spp']} spp, its own estimated rMSE {_g(ref['rmse_estimate'])}"]
+    lines += [f"- not run: {n}: {why}" for n, why in (report.get("unavailable") or {}).items()]
+    lines += [""]
     budgets = [number(b) for b in report["budgets"]]
     cells: dict[str, dict[float, Mapping[str, Any]]] = {
         name: {number(e["budget_s"]): e for e in entries}
@@ -116,29 +150,16 @@ def markdown(report: Mapping[str, Any], names: list[str], images: set[str],
     }
     head = "| method | " + " | ".join(f"{b:g} s" for b in budgets) + " |"
     rule = "|---|" + "---:|" * len(budgets)
-    base = cells.get(BASELINE)
-    title = f"rMSE at equal time (ratio to {BASELINE})" if base else "rMSE at equal time"
-    lines += [f"## {title}", "", head, rule]
-    for name, row in cells.items():
-        out = []
-        for b in budgets:
-            e = row.get(b)
-            if e is None:
-                out.append("-")
-                continue
-            text = _g(e["rmse"])
-            pt = number(base[b]["rmse"]) if base and b in base else math.nan
-            if math.isfinite(pt) and pt > 0:
-                text += f" ({number(e['rmse']) / pt:.3g})"
-            out.append(text)
-        lines.append(f"| {name} | " + " | ".join(out) + " |")
-    lines += _comparison_table(cells, budgets, head, rule)
-    lines += _repeats_table(cells, budgets, head, rule)
-    lines += ["", "## Samples per pixel (measured time)", "", head, rule]
-    for name, row in cells.items():
-        out = [f"{row[b]['spp']} ({number(row[b]['time_s']):.3g} s)" if b in row else "-"
-               for b in budgets]
-        lines.append(f"| {name} | " + " | ".join(out) + " |")
+    apps = report.get("applications") or {"render": {"baseline": BASELINE,
+                                                      "methods": list(cells)}}
+    for app, info in apps.items():
+        sub = {n: cells[n] for n in info["methods"] if n in cells}
+        if app != "render":
+            r = info["reference"]
+            lines += [f"# {app.capitalize()}", "",
+                      f"- reference: {r['spp']} spp of the {app}'s Monte Carlo estimator, "
+                      f"its own estimated rMSE {_g(r['rmse_estimate'])}", ""]
+        lines += _tables(sub, budgets, head, rule, info["baseline"])
     unb = report.get("unbiasedness") or {}
     if unb:
         lines += ["", "## Unbiasedness (Welch t over pixel blocks, Sidak family-wise level, the "
@@ -154,13 +175,21 @@ def markdown(report: Mapping[str, Any], names: list[str], images: set[str],
                          f"| {_g(u.get('false_alarm_rate'))} | {u.get('block', '-')} "
                          f"| {u.get('channels', 'rgb')} | {floor} "
                          f"| {u.get('blocks', '-')} ({u.get('skipped', '-')}) | {rounds} |")
-    lines += ["", "## Images", "", "![rMSE against time](error_vs_time.png)", "",
+    plots = (report.get("figures") or {}).get("error_vs_time") or {"render": "error_vs_time.png"}
+    lines += ["", "## Images", ""]
+    lines += [f"![rMSE against time ({app})]({file})" for app, file in plots.items()]
+    sides = (report.get("figures") or {}).get("side_by_side") or {}
+    lines += [f"![{app}: images and errors]({file})" for app, file in sides.items()]
+    lines += ["",
               f"Tone mapping: {TONEMAP} (same for all). Relative error: per-pixel rMSE, log scale "
               f"{ERROR_RANGE[0]:g} .. {ERROR_RANGE[1]:g}, {ERROR_COLORMAP}. Guides: density over "
               f"the pixel's tile square (rows u, columns v), log scale over {GUIDE_DECADES} "
               f"decades below the largest, {GUIDE_COLORMAP}. Magenta: non-finite.", "",
               "| | image | relative error | guide |", "|---|---|---|---|",
               f"| {REFERENCE} | [png](images/{REFERENCE}.png) [exr](images/{REFERENCE}.exr) | | |"]
+    if "irradiance" in (report.get("applications") or {}):
+        ir = f"{REFERENCE}-irradiance"
+        lines.append(f"| {ir} | [png](images/{ir}.png) [exr](images/{ir}.exr) | | |")
     for name in names:
         image = f"[png](images/{name}.png) [exr](images/{name}.exr)" if name in images else ""
         error = f"[png](errors/{name}.png)" if name in images else ""

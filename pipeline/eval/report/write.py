@@ -5,7 +5,9 @@
   writes refuse them) and counted in ``report["figures"]["nonfinite_pixels"]``.
 - ``images/<name>.png``: tone-mapped 8-bit sRGB (``pipeline.imaging.tonemap``), the same for
   every method and the reference (``images/reference.*``).
-- ``errors/<name>.png``, ``guides/<name>.png``, ``error_vs_time.png``: the figures (``figures``).
+- ``errors/<name>.png``, ``guides/<name>.png``, ``error_vs_time.png``: the figures (``figures``);
+  with applications, ``error_vs_time_<application>.png`` and ``side_by_side_<application>.png``
+  (each method's image over its false-colour error, beside the application's reference).
 - ``report.md``: the summary (``markdown``).
 - ``report.json``: last, so that its presence means the report is complete.
 """
@@ -31,6 +33,7 @@ from pipeline.eval.report.figures import (
     false_colour,
     guide_image,
     guide_range,
+    side_by_side,
 )
 from pipeline.eval.report.markdown import markdown
 from pipeline.imaging import NONFINITE_RGB, tonemap
@@ -48,13 +51,20 @@ def _rgb(name: str, image: Any) -> np.ndarray:
 
 def write_report(out_dir: str | Path, report: Mapping[str, Any], images: Mapping[str, np.ndarray],
                  reference: np.ndarray, guide_squares: Mapping[str, np.ndarray],
-                 pixel: tuple[int, int]) -> dict[str, Any]:
+                 pixel: tuple[int, int], references: Mapping[str, np.ndarray] | None = None,
+                 image_reference: Mapping[str, str] | None = None) -> dict[str, Any]:
     """Write the report of one scene under ``out_dir`` (files in the module docstring).
 
     ``images``: name -> (H, W, 3) final image of the method; ``reference``: (H, W, 3), finite;
     ``guide_squares``: name -> (R, R) non-negative density at ``pixel`` = (x, y). Everything is
     checked before anything is written. Returns the dict written to report.json: ``report`` with
     "pixel" and "figures" (colour scales, non-finite pixel counts) added.
+
+    ``references``: further reference images by name (e.g. "reference-irradiance"), written
+    as the reference is; ``image_reference``: method name -> the reference its error image is
+    against (default ``reference``). With ``report["applications"]``, each application gets
+    its own ``error_vs_time`` plot (``error_vs_time_<application>.png``; the renders keep
+    ``error_vs_time.png``).
     """
     out = Path(out_dir)
     for key in ("scene", "reference", "methods", "budgets"):
@@ -77,6 +87,16 @@ def write_report(out_dir: str | Path, report: Mapping[str, Any], images: Mapping
         if _rgb(name, image).shape != reference.shape:
             raise ValueError(f"image {name!r} has shape {np.shape(image)}, the reference "
                              f"{reference.shape}")
+    all_refs = {REFERENCE: reference}
+    for name, img in (references or {}).items():
+        arr = _rgb(name, img)
+        if arr.shape != reference.shape or not np.all(np.isfinite(arr)):
+            raise ValueError(f"reference {name!r} must be finite and shaped as the reference")
+        all_refs[name] = arr
+    against = {name: (image_reference or {}).get(name, REFERENCE) for name in images}
+    for name, ref_name in against.items():
+        if ref_name not in all_refs:
+            raise ValueError(f"image {name!r}: no reference {ref_name!r}")
     squares: dict[str, np.ndarray] = {}
     for name, square in guide_squares.items():
         check_name(name)
@@ -104,18 +124,38 @@ def write_report(out_dir: str | Path, report: Mapping[str, Any], images: Mapping
         "nonfinite_pixels": nonfinite,
     }
 
-    write_exr(out / "images" / f"{REFERENCE}.exr", {EXR_LAYER: reference.astype(np.float32)})
-    write_image(out / "images" / f"{REFERENCE}.png", tonemap(reference))
+    for ref_name, ref_img in all_refs.items():
+        write_exr(out / "images" / f"{ref_name}.exr", {EXR_LAYER: ref_img.astype(np.float32)})
+        write_image(out / "images" / f"{ref_name}.png", tonemap(ref_img))
     for name, image in images.items():
         arr = np.asarray(image, dtype=np.float32)
         write_exr(out / "images" / f"{name}.exr",
                   {EXR_LAYER: np.where(np.isfinite(arr), arr, np.float32(0.0))})
         write_image(out / "images" / f"{name}.png", tonemap(arr))
-        err = relative_error_image(arr, reference)
+        err = relative_error_image(arr, all_refs[against[name]])
         write_image(out / "errors" / f"{name}.png", false_colour(err, *ERROR_RANGE, ERROR_COLORMAP))
     for name, sq in squares.items():
         write_image(out / "guides" / f"{name}.png", guide_image(sq, vrange))
-    error_vs_time(out / "error_vs_time.png", written)
+    apps = report.get("applications") or {}
+    if apps:
+        written["figures"]["error_vs_time"] = {}
+        written["figures"]["side_by_side"] = {}
+        for app, info in apps.items():
+            file = "error_vs_time.png" if app == "render" else f"error_vs_time_{app}.png"
+            written["figures"]["error_vs_time"][app] = file
+            error_vs_time(out / file, written, info["methods"], app)
+            ref_name = info.get("reference_image", REFERENCE)
+            cols = [(ref_name, tonemap(all_refs[ref_name]), None)]
+            cols += [(n, tonemap(np.asarray(images[n], np.float32)),
+                      false_colour(relative_error_image(np.asarray(images[n], np.float32),
+                                                        all_refs[against[n]]),
+                                   *ERROR_RANGE, ERROR_COLORMAP))
+                     for n in info["methods"] if n in images]
+            file = f"side_by_side_{app}.png"
+            written["figures"]["side_by_side"][app] = file
+            side_by_side(out / file, f"{report['scene']}: {app}", cols)
+    else:
+        error_vs_time(out / "error_vs_time.png", written)
     atomic_write_text(out / "report.md",
                       markdown(written, names, set(images), set(squares), nonfinite))
     atomic_write_json(out / "report.json", written)

@@ -190,7 +190,7 @@ class SDTreeMethod(Method):
         integrator.set_guide(dguide)
         self._guide = guide
         run = render_budget(mi, ec.scene, integrator, budget_s, seed, t_start, on_round=on_round)
-        run.prior = prior
+        run.prior += prior
         run.extra = {"training_passes": len(passes), "training_spp": sum(p["spp"] for p in passes),
                      "spatial_leaves": tree.n_leaves,
                      "alpha": "learned" if self.learn_alpha else self.alpha,

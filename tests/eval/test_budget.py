@@ -1,0 +1,29 @@
+"""Rendering to a time budget: the calibration separates a render's fixed cost from its cost
+per sample, so even a Python integrator's rounds (tens of ms of fixed cost each) are about
+``target_rounds``; the calibration renders are kept in the image, not in the rounds."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def test_rounds_fill_the_budget_with_about_target_rounds(mi):
+    import time
+
+    from pipeline.eval.budget import render_budget
+    from pipeline.render.gather import gather_integrator
+    from tests.render.cornell import cornell
+
+    scene = cornell(mi, "cornell", 16)
+    integrator = gather_integrator(4, "irradiance")
+    run = render_budget(mi, scene, integrator, 3.0, seed=1, t_start=time.perf_counter())
+    assert 2 <= len(run.rounds) <= 16
+    assert all(r.shape == (16, 16, 3) for r in run.rounds)
+    spp_prior = [n for n, _ in run.prior]
+    assert spp_prior[0] == 1 and spp_prior[1:] == [4 ** k for k in range(1, len(spp_prior))]
+    assert run.spp == run.spp_round * len(run.rounds) + sum(spp_prior)
+    assert run.time_s < 3.0 + 1.0 and run.time_s > 0.8 * 3.0
+    # the image weighs every sample alike: rounds and calibration renders by their spp
+    manual = (sum(n * img.astype(np.float64) for n, img in run.prior)
+              + sum(run.spp_round * r.astype(np.float64) for r in run.rounds)) / run.spp
+    assert np.allclose(run.image, manual, rtol=1e-5, atol=1e-7)
