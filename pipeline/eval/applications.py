@@ -24,7 +24,6 @@ one line, and the evaluation goes on without them.
 
 from __future__ import annotations
 
-import hashlib
 import time
 from typing import Any
 
@@ -106,28 +105,21 @@ class Oidn(Method):
 
 def gt_grid(ec: EvalContext, field: Any, indirect: bool = False) -> np.ndarray:
     """(N, m, m, 3) the GT field (``indirect``: of indirect light) of every valid pixel of
-    ``field`` (its vertices and tile frames), ``oracle_spl`` stratified samples a cell, made
-    once per field (not timed)."""
+    ``field`` (its vertices and tile frames), ``oracle_spl`` stratified samples a cell (its
+    time goes to ``ec.oracle_s``: not counted)."""
     from pipeline.groundtruth import trace_fields
     from pipeline.render.tracer import IncidentRadianceTracer
 
-    m = field.rgb.shape[1]
-    key = hashlib.sha256(b"".join(np.ascontiguousarray(a).tobytes() for a in (
-        field.points, field.shading_normals, field.normals, field.valid))).hexdigest()[:16]
-    key += ":indirect" if indirect else ""
-    cache = ec.shared.setdefault("applications:gt", {})
-    if key not in cache:
-        t0 = time.perf_counter()
-        rows = np.flatnonzero(field.valid)
-        tracer = IncidentRadianceTracer(ec.scene, max(1, ec.max_depth - 1), indirect=indirect)
-        f = trace_fields(tracer, field.points[rows], field.shading_normals[rows],
-                         field.normals[rows], m, ec.settings.oracle_spl,
-                         uint32_seed(ec.seed, "applications-gt"))
-        grid = np.zeros_like(field.rgb)
-        grid[rows] = f.values
-        cache[key] = grid
-        ec.oracle_s += time.perf_counter() - t0
-    return cache[key]
+    t0 = time.perf_counter()
+    rows = np.flatnonzero(field.valid)
+    tracer = IncidentRadianceTracer(ec.scene, max(1, ec.max_depth - 1), indirect=indirect)
+    f = trace_fields(tracer, field.points[rows], field.shading_normals[rows],
+                     field.normals[rows], field.rgb.shape[1], ec.settings.oracle_spl,
+                     uint32_seed(ec.seed, "applications-gt"))
+    grid = np.zeros_like(field.rgb)
+    grid[rows] = f.values
+    ec.oracle_s += time.perf_counter() - t0
+    return grid
 
 
 def field_error(field: Any, gt: np.ndarray) -> dict[str, Any]:
@@ -190,7 +182,9 @@ class FieldApplication(Method):
                     ec.mi, ec.scene, ec.learned(), ec.max_depth,
                     uint32_seed(ec.seed, "oracle-partition"), indirect=self.indirect)[0]
             field = ec.shared[self._key]
-            gt = gt_grid(ec, field, self.indirect)
+            if self._key + ":gt" not in ec.shared:  # the field is fixed: its GT is made once
+                ec.shared[self._key + ":gt"] = gt_grid(ec, field, self.indirect)
+            gt = ec.shared[self._key + ":gt"]
             grid = partition_grid(field, gt)
             t_start = time.perf_counter()
             extra: dict[str, Any] = {"gt_s_not_counted": ec.oracle_s, "partition_of": "ours",

@@ -182,6 +182,13 @@ class Method:
     gives its guiding density over the chosen pixel's square (None: it has none)."""
 
     name = ""
+    application = "render"
+    """"render" (an image of the scene), or the biased application it makes
+    (``method_names.APPLICATIONS``): its reference and baseline."""
+    unbiased = True
+    """False: a biased estimator (a field's gather, a denoiser), not tested for bias."""
+    runs_after_ours = False
+    """True: it uses what the learned method of the same repeat left (its partition)."""
 
     def run(self, ec: EvalContext, budget_s: float, seed: int, on_round=None) -> BudgetRun:
         raise NotImplementedError

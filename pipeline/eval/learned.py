@@ -183,6 +183,7 @@ class LearnedOracle(Method):
     """``oracle``: the GT field on the partition of ``ours`` (see the module docstring)."""
 
     name = "oracle"
+    runs_after_ours = True
 
     def __init__(self) -> None:
         self._last: PilotGuide | None = None

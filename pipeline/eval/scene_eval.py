@@ -112,8 +112,7 @@ def scene_and_reference(spec: str, out: Path, o: EvalConfig, run: SceneRun, cach
     """Import ``spec`` into ``out/scene`` and load it; render or load its cached reference.
 
     Returns (mi, scene, reference ``metrics.Rounds``, ``report.ReferenceResult``)."""
-    from pipeline.eval import metrics, report
-    from pipeline.eval.reference import reference_key, reference_rounds
+    from pipeline.eval.reference import reference_key
     from pipeline.render.scenes import load_scene
     from pipeline.render.variant import init_mitsuba
 
@@ -138,45 +137,41 @@ def scene_and_reference(spec: str, out: Path, o: EvalConfig, run: SceneRun, cach
     w, h = (int(x) for x in scene.sensors()[0].film().size())
     key = reference_key(key_src[0], key_src[1], (w, h), o.reference_spp, depth,
                         variant, run.seed) + ("-" + spec if xml is None else "")
-    t0 = time.perf_counter()
-    with tqdm(total=16, desc="reference", unit="round", disable=not run.progress) as bar:
-        ref_rounds, ref_spp_round, cached = reference_rounds(
-            mi, scene, o.reference_spp, depth, uint32_seed(run.seed, "reference"), cache, key,
-            on_round=lambda k: bar.update(1))
-        bar.update(16 - bar.n)
-    ref = metrics.Rounds(ref_rounds)
-    ref_result = report.ReferenceResult(
-        spp=int(ref_rounds.shape[0] * ref_spp_round),
-        rmse_estimate=metrics.rmse_estimate(ref),
-        extra={"rounds": int(ref_rounds.shape[0]), "cached": cached, "cache_key": key,
-               "time_s": time.perf_counter() - t0 if not cached else None})
+    ref, ref_result = cached_reference(mi, scene, o, run, cache, key, "reference")
     return mi, scene, ref, ref_result
 
 
-def irradiance_reference(mi: Any, scene: Any, o: EvalConfig, run: SceneRun, cache: Path | None,
-                         key: str) -> tuple[Any, Any]:
-    """The irradiance reference (``render.gather`` with every direction traced, at
-    ``reference_spp``), cached beside the path reference: (``metrics.Rounds``,
-    ``report.ReferenceResult``)."""
+def cached_reference(mi: Any, scene: Any, o: EvalConfig, run: SceneRun, cache: Path | None,
+                     key: str, name: str, integrator: Any = None) -> tuple[Any, Any]:
+    """A reference at ``reference_spp`` in 16 rounds, rendered by ``integrator`` (None:
+    ``path``) or loaded from ``cache`` under ``key``; ``name`` seeds it and labels its progress
+    bar. Returns (``metrics.Rounds``, ``report.ReferenceResult``)."""
     from pipeline.eval import metrics, report
     from pipeline.eval.reference import reference_rounds
-    from pipeline.render.gather import gather_integrator
 
     t0 = time.perf_counter()
-    integrator = gather_integrator(o.depth(run.render), "irradiance")
-    with tqdm(total=16, desc="irradiance reference", unit="round",
+    with tqdm(total=16, desc=name.replace("-", " "), unit="round",
               disable=not run.progress) as bar:
         rounds, per, cached = reference_rounds(
-            mi, scene, o.reference_spp, o.depth(run.render),
-            uint32_seed(run.seed, "irradiance-reference"), cache, key + "-irradiance",
-            on_round=lambda k: bar.update(1), integrator=integrator)
+            mi, scene, o.reference_spp, o.depth(run.render), uint32_seed(run.seed, name), cache,
+            key, on_round=lambda k: bar.update(1), integrator=integrator)
         bar.update(16 - bar.n)
     ref = metrics.Rounds(rounds)
     return ref, report.ReferenceResult(
         spp=int(rounds.shape[0] * per), rmse_estimate=metrics.rmse_estimate(ref),
-        extra={"rounds": int(rounds.shape[0]), "cached": cached,
-               "cache_key": key + "-irradiance",
+        extra={"rounds": int(rounds.shape[0]), "cached": cached, "cache_key": key,
                "time_s": time.perf_counter() - t0 if not cached else None})
+
+
+def irradiance_reference(mi: Any, scene: Any, o: EvalConfig, run: SceneRun, cache: Path | None,
+                         key: str) -> tuple[Any, Any]:
+    """The irradiance reference (``render.gather`` with every direction traced), cached beside
+    the path reference of ``key``."""
+    from pipeline.render.gather import gather_integrator
+
+    return cached_reference(mi, scene, o, run, cache, key + "-irradiance",
+                            "irradiance-reference",
+                            gather_integrator(o.depth(run.render), "irradiance"))
 
 
 def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Path | None
@@ -215,8 +210,8 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
         ec.shared[f"reference:{app}"] = mean
     methods = [make_method(m) for m in o.methods]
     # ``oracle`` guides on the partition ``ours`` chose in the same repeat: it runs after it.
-    methods.sort(key=lambda m: m.name == "oracle" or getattr(m, "runs_after_ours", False))
-    app_of = {m.name: getattr(m, "application", "render") for m in methods}
+    methods.sort(key=lambda m: m.runs_after_ours)
+    app_of = {m.name: m.application for m in methods}
     unavailable: dict[str, str] = {}
     results, finals, tests, squares = [], {}, {}, {}
     budgets = sorted(float(b) for b in o.budgets)
@@ -262,9 +257,9 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
                     # Every repeat's rounds are independent draws of the same unbiased
                     # estimator: the test pools them (more samples see more of a heavy tail).
                     # The biased applications (a field's gather, a denoiser) are not tested.
-                    if getattr(m, "unbiased", True):
+                    if m.unbiased:
                         test_rounds[m.name] += done.rounds
-                    test_spp[m.name] += done.spp_round * len(done.rounds)
+                        test_spp[m.name] += done.spp_round * len(done.rounds)
                     if r == 0:
                         finals[m.name] = img
                         sq = m.guide_square(ec)

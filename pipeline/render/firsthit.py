@@ -85,12 +85,9 @@ def chain_vertex(mi: Any, scene: Any, ray: Any, sampler: Any, max_chain: int = 8
     for _ in range(max_chain + 1):
         si = scene.ray_intersect(ray, active)
         hit = active & si.is_valid()
-        if environment:
-            miss = active & ~si.is_valid()
-            env = si.emitter(scene, miss)
-            emitted += dr.select(miss & (env != None), throughput * env.eval(si, miss), 0.0)  # noqa: E711
-        emitter = si.emitter(scene, hit)
-        emitted += dr.select(hit & (emitter != None), throughput * emitter.eval(si, hit), 0.0)  # noqa: E711
+        seen = active if environment else hit  # on a miss, ``si.emitter`` is the environment
+        emitter = si.emitter(scene, seen)
+        emitted += dr.select(seen & (emitter != None), throughput * emitter.eval(si, seen), 0.0)  # noqa: E711
         # An emitter hit ends the chain: the field of a pixel that sees a light is not guided.
         hit &= emitter == None  # noqa: E711
         depth = dr.select(hit, depth + si.t, depth)

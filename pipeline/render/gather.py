@@ -43,19 +43,15 @@ import mitsuba as mi
 import numpy as np
 
 from pipeline.directions.square import INV_PI, local_to_square
+from pipeline.render.guided.integrator import film_pixel, mis_weight
 from pipeline.render.jit import aligned
+from pipeline.render.tracer import first_hit_emission
 
 NAME = "field_gather"
 MODES = ("radiance", "irradiance")
 GATHER_ALPHA = 0.5
 """The field's selection probability: one-sample MIS with the lobe at 0.5 is at most twice the
 variance of the better of the two (the field for a diffuse vertex, the lobe for a glossy one)."""
-
-
-def _mis_weight(pdf_a: Any, pdf_b: Any) -> Any:
-    a2, b2 = dr.square(pdf_a), dr.square(pdf_b)
-    w = a2 / (a2 + b2)
-    return dr.select(dr.isfinite(w), w, 0.0)
 
 
 @dataclass
@@ -109,10 +105,11 @@ class FieldLookup:
         return cls(guide, rgb, m, mi.Bool(aligned(ok, np.bool_)), int(width), int(height),
                    bool(indirect))
 
-    def lookup(self, pixel: Any, w: Any, active: Any) -> tuple[Any, Any]:
-        """(radiance of the cell of world direction ``w`` in each lane's pixel, covered)."""
-        n = dr.gather(mi.Vector3f, self.guide.normals, pixel, active)
-        local = mi.Frame3f(n).to_local(w)
+    def lookup(self, ctx: Any, w: Any, active: Any) -> tuple[Any, Any]:
+        """(radiance of the cell of world direction ``w`` in each lane's pixel, covered);
+        ``ctx``: the guide's context at the vertex (``guide.at``: the pixel, its tile frame)."""
+        pixel, frame, _ = ctx
+        local = frame.to_local(w)
         u, v, above = local_to_square(local.x, local.y, local.z)
         covered = active & above & dr.gather(mi.Bool, self.valid, pixel, active)
         m = self.m
@@ -154,9 +151,7 @@ def _integrator_class() -> type:
             f = self._field
             if f is not None and (w, h) != (f.width, f.height):
                 raise ValueError(f"the field is {f.width} x {f.height}, the film {w} x {h}")
-            x = mi.UInt32(dr.clip(dr.floor(pos.x), 0, w - 1))
-            y = mi.UInt32(dr.clip(dr.floor(pos.y), 0, h - 1))
-            self._pixel = y * w + x
+            self._pixel = film_pixel(pos, w, h)
             return ray, weight, pos
 
         def sample(self, mode: Any, scene: Any, sampler: Any, ray: Any, δL: Any,
@@ -205,7 +200,7 @@ def _integrator_class() -> type:
             if f is not None:
                 mis_em = mi.Float(1.0)
             else:
-                mis_em = dr.select(ds.delta, 1.0, _mis_weight(ds.pdf, p_em))
+                mis_em = dr.select(ds.delta, 1.0, mis_weight(ds.pdf, p_em))
             L += dr.select(on_em, beta * mis_em * f_em * em_w, 0.0)
 
             # ---- the direction: the lobe, or the field's leaves ----
@@ -241,7 +236,7 @@ def _integrator_class() -> type:
             # ---- the incident radiance along it: the field, else traced ----
             covered = mi.Bool(False)
             if f is not None:
-                value, covered = f.lookup(pixel, wo, go)
+                value, covered = f.lookup(gctx, wo, go)
                 L += dr.select(covered, beta * weight * value, 0.0)
             traced = go & ~covered
             ray2 = mi.RayDifferential3f(si.spawn_ray(wo))
@@ -250,13 +245,11 @@ def _integrator_class() -> type:
                 # NEE sampled the emitters at x: the one this direction hits gets its MIS
                 # weight without a field, none with an indirect field (the path tracer counted
                 # its emission in full).
-                si2 = scene.ray_intersect(ray2, traced)
-                em = si2.emitter(scene, traced)
-                le = dr.select(traced & (em != None), em.eval(si2, traced), 0.0)  # noqa: E711
+                le, si2 = first_hit_emission(scene, ray2, traced)
                 if f is None:
                     ds2 = mi.DirectionSample3f(scene, si=si2, ref=si)
                     p_l = scene.pdf_emitter_direction(si, ds2, traced & ~delta)
-                    w_hit = dr.select(delta, 1.0, _mis_weight(p_dir, p_l))
+                    w_hit = dr.select(delta, 1.0, mis_weight(p_dir, p_l))
                 else:
                     w_hit = mi.Float(0.0)
                 li = li - le + w_hit * le

@@ -94,15 +94,15 @@ class IncidentRadianceTracer:
         if self.indirect:
             # The path tracer counts the first hit's emission in full: the same intersection
             # (no random number) gives exactly what to take away.
-            radiance = radiance - first_hit_emission(self.scene, ray, active)
+            radiance = radiance - first_hit_emission(self.scene, ray, active)[0]
         return dr.select(active, radiance, 0.0)
 
 
-def first_hit_emission(scene: Any, ray: Any, active: Any) -> Any:
-    """The radiance emitted toward the ray's origin by what it hits first (an area emitter, or
-    the environment where it escapes); 0 elsewhere."""
+def first_hit_emission(scene: Any, ray: Any, active: Any) -> tuple[Any, Any]:
+    """(the radiance emitted toward the ray's origin by what it hits first: an area emitter,
+    or the environment where it escapes, 0 elsewhere; that first hit's interaction)."""
     import drjit as dr
 
     si = scene.ray_intersect(ray, active)
     em = si.emitter(scene, active)
-    return dr.select(active & (em != None), em.eval(si, active), 0.0)  # noqa: E711
+    return dr.select(active & (em != None), em.eval(si, active), 0.0), si  # noqa: E711

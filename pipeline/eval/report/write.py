@@ -124,16 +124,19 @@ def write_report(out_dir: str | Path, report: Mapping[str, Any], images: Mapping
         "nonfinite_pixels": nonfinite,
     }
 
+    ref_shown = {ref_name: tonemap(ref_img) for ref_name, ref_img in all_refs.items()}
     for ref_name, ref_img in all_refs.items():
         write_exr(out / "images" / f"{ref_name}.exr", {EXR_LAYER: ref_img.astype(np.float32)})
-        write_image(out / "images" / f"{ref_name}.png", tonemap(ref_img))
+        write_image(out / "images" / f"{ref_name}.png", ref_shown[ref_name])
+    shown: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # name -> (tone-mapped, error)
     for name, image in images.items():
         arr = np.asarray(image, dtype=np.float32)
         write_exr(out / "images" / f"{name}.exr",
                   {EXR_LAYER: np.where(np.isfinite(arr), arr, np.float32(0.0))})
-        write_image(out / "images" / f"{name}.png", tonemap(arr))
         err = relative_error_image(arr, all_refs[against[name]])
-        write_image(out / "errors" / f"{name}.png", false_colour(err, *ERROR_RANGE, ERROR_COLORMAP))
+        shown[name] = (tonemap(arr), false_colour(err, *ERROR_RANGE, ERROR_COLORMAP))
+        write_image(out / "images" / f"{name}.png", shown[name][0])
+        write_image(out / "errors" / f"{name}.png", shown[name][1])
     for name, sq in squares.items():
         write_image(out / "guides" / f"{name}.png", guide_image(sq, vrange))
     apps = report.get("applications") or {}
@@ -145,12 +148,8 @@ def write_report(out_dir: str | Path, report: Mapping[str, Any], images: Mapping
             written["figures"]["error_vs_time"][app] = file
             error_vs_time(out / file, written, info["methods"], app)
             ref_name = info.get("reference_image", REFERENCE)
-            cols = [(ref_name, tonemap(all_refs[ref_name]), None)]
-            cols += [(n, tonemap(np.asarray(images[n], np.float32)),
-                      false_colour(relative_error_image(np.asarray(images[n], np.float32),
-                                                        all_refs[against[n]]),
-                                   *ERROR_RANGE, ERROR_COLORMAP))
-                     for n in info["methods"] if n in images]
+            cols = [(ref_name, ref_shown[ref_name], None)]
+            cols += [(n, *shown[n]) for n in info["methods"] if n in shown]
             file = f"side_by_side_{app}.png"
             written["figures"]["side_by_side"][app] = file
             side_by_side(out / file, f"{report['scene']}: {app}", cols)

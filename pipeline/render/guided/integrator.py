@@ -82,11 +82,19 @@ from pipeline.render.guided.guide import DirectionGuide
 NAME = "guided"
 
 
-def _mis_weight(pdf_a: Any, pdf_b: Any) -> Any:
+def mis_weight(pdf_a: Any, pdf_b: Any) -> Any:
     """Power heuristic ``a^2 / (a^2 + b^2)`` (0 where not finite), as Mitsuba's ``path``."""
     a2, b2 = dr.square(pdf_a), dr.square(pdf_b)
     w = a2 / (a2 + b2)
     return dr.select(dr.isfinite(w), w, 0.0)
+
+
+def film_pixel(pos: Any, width: int, height: int) -> Any:
+    """The film pixel ``y * width + x`` (UInt32) of each camera sample's film position ``pos``
+    (what ``sample_rays`` returns), clamped to the film."""
+    x = mi.UInt32(dr.clip(dr.floor(pos.x), 0, width - 1))
+    y = mi.UInt32(dr.clip(dr.floor(pos.y), 0, height - 1))
+    return y * width + x
 
 
 def _integrator_class() -> type:
@@ -130,9 +138,7 @@ def _integrator_class() -> type:
                 w, h = (int(v) for v in sensor.film().size())
                 if (w, h) != (g.width, g.height):
                     raise ValueError(f"guide is {g.width} x {g.height}, film is {w} x {h}")
-                x = mi.UInt32(dr.clip(dr.floor(pos.x), 0, w - 1))
-                y = mi.UInt32(dr.clip(dr.floor(pos.y), 0, h - 1))
-                self._pixel = y * w + x
+                self._pixel = film_pixel(pos, w, h)
             return ray, weight, pos
 
         def _chains_possible(self, scene: Any) -> bool:
@@ -259,7 +265,7 @@ def _integrator_class() -> type:
             ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
             if self.nee:
                 em_pdf = scene.pdf_emitter_direction(prev_si, ds, active & ~prev_delta)
-                mis = _mis_weight(prev_pdf, em_pdf)
+                mis = mis_weight(prev_pdf, em_pdf)
             else:
                 mis = mi.Float(1.0)
             L = L + beta * mis * ds.emitter.eval(si, active & (prev_pdf > 0))
@@ -297,7 +303,7 @@ def _integrator_class() -> type:
             if guided and self._nee_uses_mixture:
                 pg_em = g.pdf(gctx, ds.d, g_here & active_em)
                 p_em = dr.select(g_here, a_here * pg_em + (1.0 - a_here) * p_em, p_em)
-            mis_em = dr.select(ds.delta, 1.0, _mis_weight(ds.pdf, p_em))
+            mis_em = dr.select(ds.delta, 1.0, mis_weight(ds.pdf, p_em))
             L = L + dr.select(active_em, beta * mis_em * f_em * em_weight, 0.0)
 
             # ---- direction sampling: BSDF, or the guide/BSDF mixture ----
