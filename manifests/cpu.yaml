@@ -1,6 +1,7 @@
-# The CPU manifest: a dataset and the image-direction R-network, on the paper's inputs and on
-# the extended ones, sized for one 2-core machine (measured times in docs/train_r.md).
-# Fields are documented in pipeline/manifest/schema.py; the sizing is in docs/train_r.md.
+# The CPU manifest: a dataset and the image-direction R-network and Q-network the learned
+# methods ship (pipeline/models/cpu), sized for one 2-core machine: every base scene outside the
+# validation and test splits, 25 x 9 variants x 3 crops = 675 train crops. Measured times and
+# the sizing are in docs/train_r.md. Fields are documented in pipeline/manifest/schema.py.
 name: cpu
 seed: 4242
 
@@ -15,7 +16,7 @@ runner:
 hierarchy:
   tile_size: 25
   initial_depth: 1
-  max_depth: 3
+  max_depth: 2              # the deepest depth whose GT blocks hold 32 samples (below)
   max_samples_per_block: 16
   max_actions: 40
 
@@ -25,29 +26,46 @@ scenegen:
   preview_spp: 8
   max_tries: 6
   black_threshold: 1.0e-6
-  scenes:                   # 12 procedural base scenes x 8 variants x 3 crops = 288 crops
-    - {base: half-open-door, variants: 8}
-    - {base: sunlit-opening, variants: 8}
-    - {base: shaded-lamp, variants: 8}
-    - {base: cove-light, variants: 8}
-    - {base: stairs, variants: 8}
-    - {base: tiny-sphere-light, variants: 8}
-    - {base: sunny-objects, variants: 8}
-    - {base: textured-room, variants: 8}
-    - {base: box-room, variants: 8}
-    - {base: slit-room, variants: 8}
-    - {base: table-chairs, variants: 8}   # thin legs and slats: dark gaps inside lit tiles
-    - {base: shelves, variants: 8}        # crevices that see the light through narrow gaps
+  scenes:                   # every base scene; 25 of them train (3 held out in the splits)
+    - {base: slit-room, variants: 9}
+    - {base: half-open-door, variants: 9}
+    - {base: sunlit-opening, variants: 9}
+    - {base: shaded-lamp, variants: 9}
+    - {base: cove-light, variants: 9}
+    - {base: skylight, variants: 9}
+    - {base: cave-tunnel, variants: 9}
+    - {base: stairs, variants: 9}
+    - {base: shelves, variants: 9}
+    - {base: table-chairs, variants: 9}
+    - {base: pillar-hall, variants: 9}
+    - {base: box-clutter, variants: 9}
+    - {base: tiny-sphere-light, variants: 9}
+    - {base: tiny-lights, variants: 9}
+    - {base: spot-stage, variants: 9}
+    - {base: lantern-slats, variants: 9}
+    - {base: sunny-objects, variants: 9}
+    - {base: courtyard, variants: 9}
+    - {base: street-canyon, variants: 9}
+    - {base: pergola, variants: 9}
+    - {base: glossy-corridor, variants: 9}
+    - {base: textured-room, variants: 9}
+    - {base: metal-objects, variants: 9}
+    - {base: mirror-alcove, variants: 9}
+    - {base: glass-objects, variants: 9}
+    - {base: glass-window, variants: 9}
+    - {base: box-room, variants: 9}
+    - {base: sphere-on-plane, variants: 9}
 
 groundtruth:
   crop_size: 25             # one 25 x 25 tile per crop
   crops_per_variant: 3
   feature_spp: 8
-  gt_resolution: 64         # depth 3: the deepest buffer's blocks are GT cells
-  gt_samples_per_cell: 2
+  gt_resolution: 64         # 2 samples a cell: 512 GT samples a depth-1 block, 32 a depth-2
+  gt_samples_per_cell: 2    # block (min_gt_samples_per_block); depth 3 would have 2
   samples_per_block: [1, 2, 4, 8, 16]
-  block_depths: [1, 2, 3]
+  block_depths: [1, 2]
   parents_per_tile: 8
+  second_gt: [validation, test]  # the noise floor of the scores
   splits:
     validation: [cove-light]
     test: [slit-room, stairs]
@@ -62,6 +80,10 @@ networks:
     direction_kernels: 32
     direction_kernel_size: 3
     learning_rate: 1.0e-4
+    output: conserving      # shape x integral: energy kept by construction (networks.conserve)
+    integral_kernel: 7
+    integral_layers: 3
+    integral_kernels: 32
 
   q:                        # Fig. 8: 2 convs of 50 kernels 3 x 3, then per-pixel FC layers
     conv_layers: 2
@@ -74,18 +96,19 @@ networks:
 
 train_r:
   networks: [image-direction]
-  inputs: [paper, extended]  # one task each, trained side by side on one core each
-  steps: 14000
+  inputs: [paper]           # the network the learned methods use
+  steps: 20000
   batch_size: 8
-  loss: level-l2            # an overestimate of a dark pixel costs in proportion (loss.py)
-  dark_stripes: 1.0         # a dark stripe in every example (augment.py; 0.5 was worse)
+  loss: field-l2            # weights from the prediction alone: the minimiser is the mean
+  parent_weight: 1.0        # the integral's own error beside the children's (loss.py)
+  clip_grad_norm: null      # a clip that acts cuts exactly the bright targets
+  dark_stripes: 0.0         # the kernel sees geometry only: a radiance-only stripe teaches it
+  # nothing true (augment.py); flips and RGB permutations stay
   spb_weight_exponent: 1.0  # each example's loss times its spb over the batch mean (loss.py)
-  prior_samples: [1, 2, 4, 8, 16, 32]  # shrink toward the samples, n0 chosen on validation
-  # (16 for the extended inputs in the run of docs/train_r.md)
-  blend_steps: 2000         # then a blend head on the frozen network, a candidate beside the
-  # priors on validation (networks.blend; width 16, lr 1e-3): chosen for the paper inputs
-  cached_crops: 256         # every train crop stays in memory (half precision, about 3 GB)
-  threads: 1
+  prior_samples: [2, 8, 32] # shrink toward the samples, n0 chosen on validation
+  blend_steps: 0            # the blend head weighs a child by its own noisy mean: dropped
+  cached_crops: 700
+  threads: 2
   checkpoint_every: 500
   log_every: 50
 

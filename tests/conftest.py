@@ -101,7 +101,8 @@ def tiny_groundtruth(mi, tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def untrained_rmodel():
-    """A real (untrained, seeded) image-direction R-network as the adaptive sampler loads one."""
+    """A real (untrained, seeded) image-direction R-network as the adaptive sampler loads one,
+    with the conserving output the manifests train."""
     import numpy as np
     import torch
 
@@ -112,6 +113,8 @@ def untrained_rmodel():
 
     torch.manual_seed(0)
     g, r = INPUTS["paper"]
-    net = make_r_network(TINY, "image-direction", g, r).eval()
+    cfg = TINY.model_copy(update={"output": "conserving", "integral_kernel": 3,
+                                  "integral_layers": 1, "integral_kernels": 4})
+    net = make_r_network(cfg, "image-direction", g, r).eval()
     norm = Normalization(np.zeros(g, np.float32), np.ones(g, np.float32))
     return RModel(RadianceReconstructor(net, norm, "paper"), None, {"inputs": "paper"})

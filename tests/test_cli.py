@@ -49,13 +49,25 @@ def test_run_smoke_says_which_stages_ran(repo_root, tmp_path):
     assert (parse_manifest(resolved).model_dump()
             == load_manifest(repo_root / "manifests/smoke.yaml").model_dump())
     assert resolved["runner"]["device"] == "cpu" and "hierarchy" in resolved
-    # train_r: every network of Fig. 7 on both input sets, compared with the raw sample means.
+    # train_r: every network of Fig. 7 on both input sets, beside the raw sample means, the
+    # all-black field and the second GT, on the depths dense enough (smoke: depth 3 has 2 GT
+    # samples a block, so 1 and 2).
     rep = json.loads((root / "train_r" / "report.json").read_text())
     kinds = {"image-direction", "image", "direction", "direction-image"}
     assert set(rep["networks"]) == kinds | {f"{k}+extended" for k in kinds}
-    spb1 = [r for r in rep["rows"] if r["spb"] == 1]
-    assert spb1 and all(r[n]["block_ratio_to_raw"] < 1 for r in spb1
-                        for n in ("image-direction", "image-direction+extended"))
+    for n in rep["networks"].values():
+        assert n["depths"] == [1, 2]
+        assert {(r["spb"], r["depth"]) for r in n["rows"]} == {(s, d) for s in (1, 4)
+                                                                for d in (1, 2)}
+        for r in n["rows"]:
+            assert all(isinstance(r[k], float) for k in ("network", "raw", "black",
+                                                           "noise_floor"))
+            assert r["black"] > r["noise_floor"]  # the second GT beats black everywhere
+            # The conserving output keeps the samples' energy (the kernel mixes a tile's
+            # pixels, whose fields differ: close, not equal).
+            assert 0.5 < r["energy_total"] < 2.0
+        assert [r["spp"] for r in n["image"]] == [16, 64]
+        assert n["ratio"] > 0 and n["black_ratio"] > 0
     # bench reconstruct: the checkpoint on a scene file, through scenegen and groundtruth again.
     train_r = json.loads((root / "train_r" / "index.json").read_text())["tasks"]
     scenes = json.loads((root / "scenegen" / "index.json").read_text())["tasks"]
@@ -67,8 +79,14 @@ def test_run_smoke_says_which_stages_ran(repo_root, tmp_path):
     assert b.returncode == 0, b.stderr
     rec = json.loads(b.stdout)
     assert rec["kind"] == "image-direction" and rec["inputs"] == "extended"
-    assert sorted(rec["spb"]) == ["1", "4"]
-    assert rec["ratio"] == max(c["ratio"] for c in rec["spb"].values()) and rec["ratio"] > 0
+    assert rec["depths"] == [1, 2]
+    assert {(r["spb"], r["depth"]) for r in rec["rows"]} == {(s, d) for s in (1, 4, 16)
+                                                              for d in (1, 2)}
+    assert [r["spp"] for r in rec["image"]] == [16, 64, 256]
+    worst = max(r["network"] / r["raw"] for r in rec["rows"] if r["spb"] <= 4)
+    assert rec["ratio"] == pytest.approx(worst)
+    assert rec["black_ratio"] > 0 and rec["image_ratio"] > 0
+    assert all(r["noise_floor"] is not None for r in rec["rows"])  # every crop has a 2nd GT
     assert rec["prior_samples"] is None  # smoke has no validation split to choose one on
     # A prior worth a billion samples is the network alone: the stored (no) prior's scores.
     b = _cli(repo_root, *args, "--prior-samples", "1e9")

@@ -68,10 +68,14 @@ def load_checkpoint(folder: str | Path | None = None, device: str = "cpu") -> Le
     card = json.loads((folder / CARD).read_text())
     qnet, qmeta = load_q(folder / Q_FILE, device)
     lim = qmeta["limits"]
+    rmodel = RModel.load(folder / R_FOLDER, device)
+    # The R-network reconstructs only the depths it was trained on (its GT was dense enough).
+    depth = int(lim["max_depth"])
+    if rmodel.meta.get("depths"):
+        depth = min(depth, max(int(d) for d in rmodel.meta["depths"]))
     return LearnedCheckpoint(
         folder, QModel(qnet, Normalization.from_json(qmeta["normalization"]), device),
-        RModel.load(folder / R_FOLDER, device),
-        Limits(int(lim["max_depth"]), int(lim["max_spb"]), int(lim["max_actions"])),
+        rmodel, Limits(depth, int(lim["max_spb"]), int(lim["max_actions"])),
         float(qmeta["stop_fraction"]), int(qmeta.get("initial_depth", 1)),
         int(card["tile_size"]), int(card["feature_spp"]), int(card.get("max_chain", 8)), card)
 
@@ -90,14 +94,10 @@ def _last(xs: Any) -> Any:
     return xs[-1] if isinstance(xs, list) and xs else xs
 
 
-def _with_raw(rm: dict[str, Any]) -> list[dict[str, Any]]:
-    """The R-network's test errors per (spb, depth), with the raw sample means' beside."""
-    raw = {(e["spb"], e["depth"]): e for e in rm.get("raw", {}).get("errors", [])}
-    out = []
-    for e in rm.get("network", {}).get("errors", []):
-        r = raw.get((e["spb"], e["depth"]), {})
-        out.append({**e, "raw_block_rmse": r.get("block_rmse")})
-    return out
+def _fig7(rm: dict[str, Any]) -> dict[str, Any]:
+    """The R-network's Fig. 7 table on the test split (train_r's metrics.json)."""
+    return {k: rm.get(k) for k in ("rows", "image", "ratio", "black_ratio", "image_ratio",
+                                   "depths")}
 
 
 def _parameters(path: Path) -> int:
@@ -131,6 +131,8 @@ def ship(run: str | Path, out: str | Path, command: str,
     (out / R_FOLDER).mkdir(parents=True, exist_ok=True)
     shutil.copyfile(q_task / Q_FILE, out / Q_FILE)
     shutil.copyfile(r_task / "weights.safetensors", out / R_FOLDER / "weights.safetensors")
+    # The settings it was trained under, for bench reconstruct and bench adaptive.
+    shutil.copyfile(resolved, out / "manifest.resolved.yaml")
     files = [out / Q_FILE, out / R_FOLDER / "weights.safetensors"]
     gt = manifest["groundtruth"]
     fig10 = qm.get("fig10", {}).get("partitions", {})
@@ -150,7 +152,7 @@ def ship(run: str | Path, out: str | Path, command: str,
                   "q_finetune": {k: v for k, v in qm.get("finetune", {}).items()
                                  if not isinstance(v, list)}},
         "validation": {"r_validation_loss": rm.get("validation_loss")},
-        "test": {"r_block_rmse": _with_raw(rm),
+        "test": {"r_fig7": _fig7(rm),
                  "q_fig10": {k: {"field_error": v.get("field_error"),
                                  "second_moment": v.get("second_moment"),
                                  "samples_per_pixel": v.get("samples_per_pixel")}
@@ -193,14 +195,21 @@ def card_markdown(card: dict[str, Any]) -> str:
              f"samples a pixel, trained at path depth {card['max_depth']}", "",
              "## Validation and test", "",
              f"- R-network validation loss: {card['validation']['r_validation_loss']}", ""]
-    errs = card["test"].get("r_block_rmse") or []
-    if errs:
-        lines += ["R-network, test split, block rMSE (relative) by samples per block and "
-                  "depth, against the raw sample means:", "",
-                  "| spb | depth | network | raw means | irradiance rMSE |",
-                  "|---|---|---|---|---|"]
-        lines += [f"| {e['spb']} | {e['depth']} | {e['block_rmse']:.3g} | "
-                  f"{_g(e['raw_block_rmse'])} | {e['irradiance_rmse']:.3g} |" for e in errs]
+    f7 = card["test"].get("r_fig7") or {}
+    if f7.get("rows"):
+        lines += ["R-network, test split: the block error with the GT's noise subtracted, "
+                  "beside the raw sample means, the all-black field and a second GT (the noise "
+                  "floor), and the energy kept (train_r/evaluate.py). Worst network/raw "
+                  f"{_g(f7.get('ratio'))}, network/black {_g(f7.get('black_ratio'))}, image "
+                  f"network/raw at 64 spp {_g(f7.get('image_ratio'))}.", "",
+                  "| spb | depth | network | raw | black | noise floor | energy mean | "
+                  "energy median |", "|---|---|---|---|---|---|---|---|"]
+        lines += [f"| {e['spb']} | {e['depth']} | {_g(e['network'])} | {_g(e['raw'])} | "
+                  f"{_g(e['black'])} | {_g(e['noise_floor'])} | {_g(e['energy_mean'])} | "
+                  f"{_g(e['energy_median'])} |" for e in f7["rows"]]
+        lines += ["", "| spp | network | raw | black | noise floor |", "|---|---|---|---|---|"]
+        lines += [f"| {e['spp']} | {_g(e['network'])} | {_g(e['raw'])} | {_g(e['black'])} | "
+                  f"{_g(e['noise_floor'])} |" for e in f7.get("image") or []]
         lines.append("")
     fig = card["test"].get("q_fig10") or {}
     if fig:

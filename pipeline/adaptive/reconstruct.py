@@ -83,7 +83,7 @@ def brightest(state: TileState) -> float:
 
 
 def _node_inputs(tiles: TileInputs, state: TileState, key: int
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     h = tiles.size
     kids = state.children_stats(key)
     stats = np.concatenate([kids.mean, kids.var[..., None], kids.count[..., None]], -1)
@@ -94,7 +94,8 @@ def _node_inputs(tiles: TileInputs, state: TileState, key: int
     cover = covered_fraction(normal, cd, cu, cv).transpose(2, 0, 1)  # (16, H, W)
     g = tiles.g[state.tile].copy()
     g[GRADIENTS] = radiance_gradients(state, h, tiles.film_width)
-    return g, stats.astype(np.float32), cover, np.array(int(d) == 0)
+    valid = np.asarray(state.valid, bool).reshape(h, h)
+    return g, stats.astype(np.float32), cover, np.array(int(d) == 0), valid
 
 
 @torch.no_grad()
@@ -107,7 +108,8 @@ def reconstruct_nodes(model: RModel, tiles: TileInputs,
     floors: dict[int, float] = {}
     for lo in range(0, len(nodes), max_batch):
         part = [_node_inputs(tiles, st, k) for st, k in nodes[lo:lo + max_batch]]
-        g, stats, cover, wrap = (torch.as_tensor(np.stack(a)) for a in zip(*part, strict=True))
+        g, stats, cover, wrap, valid = (torch.as_tensor(np.stack(a))
+                                        for a in zip(*part, strict=True))
         for st, _ in nodes[lo:lo + max_batch]:
             if id(st) not in floors:  # once per state: it scans every leaf
                 floors[id(st)] = scale_floor(brightest(st))
@@ -115,12 +117,13 @@ def reconstruct_nodes(model: RModel, tiles: TileInputs,
                              dtype=g.dtype)[:, None, None]
         dev = model.device
         t0 = time.perf_counter()
-        g, stats, cover, wrap = g.to(dev), stats.to(dev), cover.to(dev), wrap.to(dev)
+        g, stats, cover, wrap, valid = (g.to(dev), stats.to(dev), cover.to(dev), wrap.to(dev),
+                                        valid.to(dev))
         # Each tile's scale floor, as in training (a crop is a tile there): a tile-wide floor
         # per example, not the reconstructor's global one.
         keep, model.rec.floor = model.rec.floor, floor.to(dev)
         try:
-            y = model.rec(g, stats, wrap) * cover[:, :, None]
+            y = model.rec(g, stats, wrap, tiles=torch.where(valid, 0, -1), coverage=cover)
             y = model.rec.refine(y, stats)
         finally:
             model.rec.floor = keep

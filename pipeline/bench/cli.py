@@ -140,9 +140,13 @@ def _bench_reconstruct(args: argparse.Namespace) -> int:
                           crops=args.crops, device=args.device,
                           prior_samples=args.prior_samples,
                           gt_samples_per_cell=args.gt_samples_per_cell)
-    line = "; ".join(f"spb {s}: {c['network_block_rmse']:.3g} vs raw {c['raw_block_rmse']:.3g}"
-                     for s, c in r["spb"].items())
-    return _report(args, r, f"{r['scene']}: {line}; worst ratio {r['ratio']:.3f}")
+    def g(x: float | None) -> str:
+        return "-" if x is None else f"{x:.3g}"
+
+    line = "; ".join(f"spb {c['spb']} d{c['depth']}: {g(c['network'])} vs raw {g(c['raw'])}, "
+                     f"black {g(c['black'])}, energy {g(c['energy_mean'])}" for c in r["rows"])
+    return _report(args, r, f"{r['scene']}: {line}; ratio {g(r['ratio'])}, black_ratio "
+                   f"{g(r['black_ratio'])}, image_ratio {g(r['image_ratio'])}")
 
 
 def _bench_adaptive(args: argparse.Namespace) -> int:
@@ -273,12 +277,15 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--json", action="store_true", help="print the result as JSON")
     tr.set_defaults(bench_func=_bench_train_r)
     rc = bsub.add_parser(
-        "reconstruct", help="a trained R-network on a scene it has never seen, against raw means",
-        description="Traces GT fields and sparse buffers for a few crops of --scene under the "
-                    "checkpoint's dataset settings, reconstructs them with the checkpoint and "
-                    "prints per samples per block the rMSE of the network and of the raw means, "
-                    "and 'ratio', the worst network/raw ratio.")
-    rc.add_argument("--checkpoint", required=True, help="a train_r task folder")
+        "reconstruct", help="Fig. 6-7: a trained R-network on a scene it has never seen",
+        description="Traces GT fields (two, of independent seeds) and sparse buffers for a few "
+                    "crops of --scene under the checkpoint's dataset settings, reconstructs "
+                    "them with the checkpoint and prints per (spb, depth) the noise-corrected "
+                    "block error of the network, the raw means, the all-black field and the "
+                    "second GT, the energy kept, the image error per samples a pixel, and "
+                    "'ratio', 'black_ratio' and 'image_ratio'.")
+    rc.add_argument("--checkpoint", required=True, help="a train_r task folder or a shipped "
+                    "checkpoint folder (pipeline/models/cpu)")
     rc.add_argument("--scene", required=True, help="Mitsuba 3 XML, legacy 0.6 XML or USD")
     rc.add_argument("--width", type=int, default=128, help="film width (default 128)")
     rc.add_argument("--crops", type=int, default=3, help="crops traced (default 3)")

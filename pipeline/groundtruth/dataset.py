@@ -155,6 +155,20 @@ class Crop:
         scale = np.asarray(self.group["gt_scale"][index])
         return decode(np.asarray(self.group["gt_stderr"][index]), scale, self.mode)
 
+    @property
+    def has_gt2(self) -> bool:
+        """The crop has a second GT of an independent seed (``groundtruth.second_gt``)."""
+        return "gt2" in self.group
+
+    def gt2(self, index: int | slice | np.ndarray) -> np.ndarray:
+        """The second GT field(s), like ``gt`` (KeyError where the crop has none)."""
+        scale = np.asarray(self.group["gt2_scale"][index])
+        return decode(np.asarray(self.group["gt2"][index]), scale, self.mode)
+
+    @property
+    def gt_samples_per_cell(self) -> int:
+        return int(self.group.attrs["gt_samples_per_cell"])
+
     def buffer(self, spb: int, depth: int) -> Buffer:
         g = self.group["buffers"][f"spb{spb}_d{depth}"]
         count = np.asarray(g["count"][:]) if "count" in g else None

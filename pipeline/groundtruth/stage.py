@@ -112,6 +112,11 @@ class GroundtruthStage(Stage):
         _check_finite("the GT field", fields.values, tid)
         if fields.stderr is not None:
             _check_finite("the GT field's error estimate", fields.stderr, tid)
+        fields2 = None
+        if ctx.task.inputs["split"] in gt_cfg.second_gt:
+            fields2 = trace_fields(tracer, points, normals, frames, gt_cfg.gt_resolution,
+                                   gt_cfg.gt_samples_per_cell, ctx.seed32("gt2"))
+            _check_finite("the second GT field", fields2.values, tid)
         t_gt = time.perf_counter()
 
         buffers = []
@@ -158,6 +163,10 @@ class GroundtruthStage(Stage):
         if fields.stderr is not None:
             put("gt_stderr", encode(fields.stderr, scale, gt_cfg.store), pix_chunk)
         put("gt_count", np.full((res, res), gt_cfg.gt_samples_per_cell, np.uint16))
+        if fields2 is not None:  # the noise floor of every score: the GT against itself
+            scale2 = pixel_scale(fields2.values) if v else np.zeros(0, np.float32)
+            put("gt2", encode(fields2.values, scale2, gt_cfg.store), (*pix_chunk, 3))
+            put("gt2_scale", scale2)
         bgroup = g.create_group("buffers")
         rays_buffers = 0
         for buf in buffers:
@@ -195,6 +204,7 @@ class GroundtruthStage(Stage):
             "image": [width, height], "gradient_scale": width,
             "valid_pixels": int(v), "pixels": int(cs_x * cs_y), "tiles": int(part.count),
             "rays": {"features": int(cs_x * cs_y * gt_cfg.feature_spp), "gt": fields.rays,
+                     "gt2": 0 if fields2 is None else fields2.rays,
                      "buffers": rays_buffers},
             "gt_rel_stderr_irradiance": {
                 "median": float(np.median(rel)) if rel.size else None,

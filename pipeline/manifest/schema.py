@@ -318,9 +318,28 @@ class GroundtruthConfig(Section):
     splits: SplitsConfig = Field(default_factory=SplitsConfig, description="Train / validation "
                                  "/ test assignment of base scenes, e.g. {train: [box-room], "
                                  "test: [slit-room]}; unlisted base scenes are train.")
+    second_gt: list[Literal["train", "validation", "test"]] = Field(
+        ["test"], description="Splits whose crops also get a second GT field of an "
+        "independent seed (gt2 in field.zarr): the noise floor of every score, the GT against "
+        "itself (train_r's Fig. 7 table, bench reconstruct).")
+    min_gt_samples_per_block: int = Field(
+        32, ge=1, description="A block depth is trained (train_r) and scored only where its "
+        "GT blocks hold at least this many samples (gt_samples_per_cell times the cells in a "
+        "block): a target of 2 samples a block teaches noise. A deeper depth is still traced "
+        "and stored.")
     store: Literal["log-half", "float32"] = Field(
         "log-half", description="GT field encoding: float16 of log1p(value / per-pixel scale) "
         "(half the disk; <= 1 % relative error from 1e-4 to 1e8 times the scale), or float32.")
+
+    def gt_samples_per_block(self, depth: int) -> float:
+        """GT samples in one depth-``depth`` block (a block finer than a cell: its share)."""
+        return self.gt_samples_per_cell * (self.gt_resolution / 4 ** depth) ** 2
+
+    def dense_depths(self) -> list[int]:
+        """The block depths whose GT blocks hold at least ``min_gt_samples_per_block``
+        samples: those trained and scored."""
+        return [d for d in self.block_depths
+                if self.gt_samples_per_block(d) >= self.min_gt_samples_per_block]
 
     @field_validator("gt_resolution")
     @classmethod
@@ -357,6 +376,25 @@ class RNetworkConfig(Section):
     direction_kernels: int = Field(50, ge=1, description="Kernels per direction conv layer (50).")
     direction_kernel_size: int = Field(3, ge=1, description="Direction conv kernel side (3).")
     learning_rate: float = Field(1e-4, gt=0, description="Adam learning rate (section 6.1).")
+    output: Literal["conserving", "direct"] = Field(
+        "conserving", description="conserving: the network gives the shape over a parent's 16 "
+        "children (a softmax times their covered fractions) and a kernel over the neighbouring "
+        "pixels' sample means gives the parent's integral, its weights from the geometry alone "
+        "(networks.conserve: energy kept by construction); direct: the 16 values as they come "
+        "out (the checkpoints before it).")
+    integral_kernel: int = Field(7, ge=1, le=15, description="Side of the pixel window whose "
+                                 "parent sample means the conserving output's kernel weighs "
+                                 "(odd).")
+    integral_layers: int = Field(3, ge=1, description="Image convs (5 x 5) of the kernel's "
+                                 "weights, over the geometric channels.")
+    integral_kernels: int = Field(32, ge=1, description="Kernels per layer of those convs.")
+
+    @field_validator("integral_kernel")
+    @classmethod
+    def _odd(cls, v: int) -> int:
+        if v % 2 == 0:
+            raise ValueError(f"must be odd (a window centred on the pixel), got {v}")
+        return v
 
 
 class QNetworkConfig(Section):
@@ -486,22 +524,30 @@ class TrainRConfig(Section):
         "(section 4.1's 26 G channels and 4 per child) and/or extended (adds the tile-frame "
         "normal and position per pixel and the sample count per child). One task per network "
         "and input set.")
-    loss: Literal["rel-l2", "level-l2", "l2", "log-l2"] = Field(
-        "rel-l2", description="rel-l2: squared error over the detached prediction squared "
+    loss: Literal["field-l2", "rel-l2", "level-l2", "l2", "log-l2"] = Field(
+        "field-l2", description="field-l2: each child's squared error and the parent "
+        "integral's, over the detached prediction times the pixel's level from its own "
+        "(detached) integral, never from the target, so the minimiser is the conditional "
+        "mean (train_r.loss); rel-l2: squared error over the detached prediction squared "
         "(relative, as the evaluation weighs it; unbiased under zero-mean GT noise); "
         "level-l2: over the detached prediction times the pixel's GT level (an overestimate "
         "of a dark pixel costs in proportion, not at most 1); l2: on "
         "radiance over the tile's scale (unbiased, dominated by bright children); log-l2 "
         "(biased; kept as the counter-example).")
-    clip_grad_norm: float | None = Field(10.0, gt=0, description="Clip the gradient's norm "
-                                         "to this before each Adam step (None: no clipping); "
-                                         "rare huge relative errors stay bounded.")
+    clip_grad_norm: float | None = Field(None, gt=0, description="Clip the gradient's norm "
+                                         "to this before each Adam step (None: no clipping). "
+                                         "A clip that acts cuts exactly the rare bright "
+                                         "targets and biases the field dark.")
+    parent_weight: float = Field(1.0, ge=0.0, description="field-l2: the weight of the "
+                                 "parent integral's term (the image-space error, Fig. 7's "
+                                 "solid lines) beside the mean of the children's.")
     augment: bool = Field(True, description="Random image flips (gradient signs follow) and "
                           "RGB permutations: radiance stays physically valid.")
     dark_stripes: float = Field(0.0, ge=0.0, le=1.0, description="With augment, the "
                                 "probability that an example gets a dark stripe: a line of "
                                 "pixels whose field (inputs and target) is scaled by one factor "
-                                "in [10^-2.5, 10^-0.5], like a gap or crevice in a lit tile.")
+                                "10^(+-[0.5, 2.5]), darker or brighter with equal odds, like a "
+                                "crevice in a lit tile or a lit strip in a dark one.")
     spb_weight_exponent: float = Field(0.0, ge=0.0, le=2.0, description="Each example's "
                                        "loss times its samples per block to this power, over "
                                        "the batch's mean (0: unweighted). The raw means' error "

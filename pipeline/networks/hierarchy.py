@@ -21,7 +21,9 @@ applying it to every internal node. ``reconstruct_hierarchy`` does that for a ba
   hierarchy has. Empty children of a root stay zeros (nothing is known there).
 - **uncovered children** (``normals``): given each pixel's normal in its tile's frame, every
   decoded child value is multiplied by the child's fraction above the pixel's own surface
-  (``networks.coverage``), as in training: the field is 0 below the surface.
+  (``networks.coverage``), as in training: the field is 0 below the surface. A conserving
+  network (``net.conserving``, ``networks.conserve``) gets the coverage and the pixels that
+  hold the parent (non-zero normals) as arguments instead, and returns covered values.
 - **refining** (``refine``): then the caller's ``refine(values, r)`` gets the covered linear
   values and the same inputs ``r`` the network got (``RadianceReconstructor.refine``: the blend
   head of ``networks.blend``, stored with the weights when the checkpoint chose it).
@@ -179,9 +181,19 @@ def reconstruct_hierarchy(net: Network, g: torch.Tensor, hierarchies: Sequence[H
             r = encode(_to_maps(mean[:, sl], h, w), _to_maps(var[:, sl, None], h, w),
                        _to_maps(count[:, sl, None], h, w), tile)
             wrap = torch.full((hi - lo,), depth == 0, dtype=torch.bool, device=dev)
-            out = decode(net(g[tile], r, wrap), tile)
-            if pixel_normals is not None:
-                out = out * _coverage(layout, pixel_normals, lo, hi).to(out)[:, :, None]
+            cover = (None if pixel_normals is None
+                     else _coverage(layout, pixel_normals, lo, hi).to(g))
+            if getattr(net, "conserving", False):
+                # The conserving output needs the coverage (its shape's weights) and which
+                # pixels hold the parent (its kernel's support): padding pixels do not.
+                tiles = (torch.zeros((hi - lo, h, w), dtype=torch.int64, device=dev)
+                         if normals is None
+                         else torch.where(normals[tile].abs().sum(1) > 0, 0, -1))
+                out = decode(net(g[tile], r, wrap, tiles=tiles, coverage=cover), tile)
+            else:
+                out = decode(net(g[tile], r, wrap), tile)
+                if cover is not None:
+                    out = out * cover[:, :, None]
             if refine is not None:
                 out = refine(out, r)
             if prior_samples is not None:

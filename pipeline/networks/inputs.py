@@ -182,13 +182,25 @@ class RadianceReconstructor(nn.Module):
                                                 .expand(int(ok.sum())))
         return (sums / cnt.clamp(min=1))[ids].view(b, h, w).clamp(min=self.floor)
 
+    @property
+    def conserving(self) -> bool:
+        """The network keeps each parent's energy (``networks.conserve``): it needs the
+        children's coverage and the pixels' tiles."""
+        return bool(getattr(self.net, "conserving", False))
+
     def forward(self, g: torch.Tensor, stats: torch.Tensor, wrap: torch.Tensor,
-                tiles: torch.Tensor | None = None) -> torch.Tensor:
+                tiles: torch.Tensor | None = None, coverage: torch.Tensor | None = None
+                ) -> torch.Tensor:
+        """Linear child values; covered (times ``coverage`` (B, 16, H, W)) where it is given.
+        ``tiles`` (B, H, W): each pixel's tile, -1 where it holds no parent (None: one tile);
+        a pixel without samples in the parent counts in neither the scale nor the kernel."""
+        has = (stats[:, :, 4] > 0).any(1)
+        tiles = torch.where(has, 0 if tiles is None else tiles, -1)
         s = self.scales(stats, tiles)
         g = torch.cat([g[:, :GRADIENTS.start], gradient_channels(g[:, GRADIENTS], s),
                        g[:, GRADIENTS.stop:]], 1)
         g, r = select_inputs(g, self.encoded(stats, s), self.inputs)
-        out = self.net(self.norm.apply(g), r.contiguous(), wrap)
+        out = self.net(self.norm.apply(g), r.contiguous(), wrap, coverage, tiles)
         return out.clamp(min=0) * s[:, None, None]
 
     def refine(self, values: torch.Tensor, stats: torch.Tensor,

@@ -100,8 +100,9 @@ def load_weights(path: str | Path,
     ``device``) and the stored metadata (the caller's dict plus ``network``)."""
     state, meta = _read(Path(path))
     spec = meta[NETWORK_KEY]
-    net = make_r_network(RNetworkConfig(**spec["config"]), spec["kind"], int(spec["g_channels"]),
-                         int(spec["r_channels"]))
+    # Checkpoints from before the conserving output gave the child values directly.
+    cfg = RNetworkConfig(**{"output": "direct", **spec["config"]})
+    net = make_r_network(cfg, spec["kind"], int(spec["g_channels"]), int(spec["r_channels"]))
     net.load_state_dict({k: v for k, v in state.items() if not k.startswith(BLEND_PREFIX)},
                         strict=True)
     return net.to(device).eval(), meta

@@ -3,7 +3,7 @@
 Every kind maps one parent's 16 children, for every pixel of a batch of image-space maps, to the
 16 children's RGB values:
 
-    forward(g, r, wrap) -> (B, 16, 3, H, W)
+    forward(g, r, wrap, coverage=None, tiles=None) -> (B, 16, 3, H, W)
 
 - ``g`` (B, g_channels, H, W): per-pixel geometric features (26 in the paper);
 - ``r`` (B, 16, r_channels, H, W): per-pixel features of child slot s = 4 a + b (the child at
@@ -12,8 +12,16 @@ Every kind maps one parent's 16 children, for every pixel of a batch of image-sp
 - ``wrap`` (B,) bool: True where the parent is the root, whose 4 x 4 children span the whole
   square so the b axis wraps (see ``layers`` for the padding).
 
-The output is linear (no activation), in whatever units the inputs are in: the network does not
-normalize, so an L2 loss has the conditional mean as its minimizer. Kinds:
+- ``coverage`` (B, 16, H, W): each child's fraction above the pixel's own surface
+  (``networks.coverage``); the output is the covered values (None: uncovered, times 1);
+- ``tiles`` (B, H, W): each pixel's tile, -1 where it holds no parent (or bool: True where it
+  holds it, all of one tile; None: all of one tile). Only the conserving output reads it.
+
+The output is in whatever units the inputs are in. With ``cfg.output == "conserving"`` (the
+default) the kind's own output is the shape over the children and a kernel over the
+neighbours' sample means gives the parent's integral (``networks.conserve``: energy kept by
+construction); with ``"direct"`` it is the 16 values themselves, linear (no activation), times
+the coverage. Kinds:
 
 - ``image-direction`` (Fig. 5, the paper's R-network): image convs over [g, r_1..r_16], a 1 x 1
   projection to 16 x block_features, rearranged into a (block_features, 4, 4) grid per pixel, then
@@ -36,6 +44,7 @@ from torch import nn
 
 from pipeline.directions.blocks import CHILDREN
 from pipeline.manifest.schema import RNetworkConfig
+from pipeline.networks.conserve import IntegralKernel, conserve
 from pipeline.networks.layers import (
     DirectionStack,
     blocks_from_grid,
@@ -60,9 +69,19 @@ class RNetwork(nn.Module):
         if g_channels < 0 or r_channels < 1:
             raise ValueError(f"need g_channels >= 0 and r_channels >= 1, got {g_channels}, "
                              f"{r_channels}")
+        if cfg.output == "conserving" and r_channels < RGB:
+            raise ValueError(f"the conserving output needs each child's mean RGB among its "
+                             f"inputs (r_channels >= {RGB}), got {r_channels}")
         self.cfg = cfg
         self.g_channels = g_channels
         self.r_channels = r_channels
+        self.kernel = (IntegralKernel(g_channels, cfg.integral_kernel, cfg.integral_layers,
+                                      cfg.integral_kernels) if self.conserving else None)
+
+    @property
+    def conserving(self) -> bool:
+        """The output keeps each parent's energy (``networks.conserve``)."""
+        return self.cfg.output == "conserving"
 
     def _check(self, g: torch.Tensor, r: torch.Tensor, wrap: torch.Tensor) -> None:
         b, _, h, w = g.shape
@@ -72,9 +91,14 @@ class RNetwork(nn.Module):
                              f"wrap ({b},); got {tuple(g.shape)}, {tuple(r.shape)}, "
                              f"{tuple(wrap.shape)}")
 
-    def forward(self, g: torch.Tensor, r: torch.Tensor, wrap: torch.Tensor) -> torch.Tensor:
+    def forward(self, g: torch.Tensor, r: torch.Tensor, wrap: torch.Tensor,
+                coverage: torch.Tensor | None = None, tiles: torch.Tensor | None = None
+                ) -> torch.Tensor:
         self._check(g, r, wrap)
-        return self._forward(g, r, wrap.to(device=g.device, dtype=torch.bool))
+        out = self._forward(g, r, wrap.to(device=g.device, dtype=torch.bool))
+        if self.kernel is not None:
+            return conserve(out, r, self.kernel(g), coverage, tiles, self.cfg.integral_kernel)
+        return out if coverage is None else out * coverage[:, :, None].to(out)
 
     def _forward(self, g: torch.Tensor, r: torch.Tensor, wrap: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
@@ -164,4 +188,6 @@ def make_r_network(cfg: RNetworkConfig, kind: str, g_channels: int,
         raise ValueError(f"unknown R-network kind {kind!r} (known: {', '.join(R_KINDS)})")
     net = _CLASSES[kind](cfg, g_channels, r_channels)
     xavier_init(net)
+    if net.kernel is not None:
+        net.kernel.start_centred()
     return net

@@ -2,17 +2,18 @@
 
 - **Image flips** (the x- or y-gradient channels of G change sign) and an **RGB permutation**
   per example: radiance stays physically valid.
-- **Dark stripes**: a random line of pixels, 1-5 pixels wide, whose whole incident field is
-  scaled by one factor ``k`` in [10^-2.5, 10^-0.5], in the inputs (child means times ``k``,
-  variances times ``k^2``, counts kept) and in the target alike. A gap between two objects, a
-  crevice or a shadowed strip inside a lit tile looks like this: pixels whose own samples agree
-  with each other and not with their neighbours. The procedural training scenes have few of
-  them (0.5 % of their pixels are darker than a tenth of their crop's median, against 1-2 % on
-  living-room), and a network that never saw one gives such pixels the radiance of their tile.
-  The field scaled by ``k`` is what a pixel behind a partial occluder of constant
-  transmittance would see; the geometric channels are left as they are (the radiance
-  gradients at the stripe's edge then understate it, which teaches the network to trust the
-  pixel's own samples over G there).
+- **Stripes** (``dark_stripes``): a random line of pixels, 1-5 pixels wide, whose whole incident
+  field is scaled by one factor ``k = 10^(+-[0.5, 2.5])``, darker or brighter with equal odds (a
+  one-sided darkening taught the network that a pixel is darker than its neighbours more often
+  than it is, and biased the field dark), in the inputs (child means times ``k``, variances times
+  ``k^2``, counts kept) and in the target alike. A gap between two objects, a crevice or a
+  shadowed strip inside a lit tile looks like this: pixels whose own samples agree with each other
+  and not with their neighbours. The procedural training scenes have few of them (0.5 % of their
+  pixels are darker than a tenth of their crop's median, against 1-2 % on living-room), and a
+  network that never saw one gives such pixels the radiance of their tile. The field scaled by
+  ``k`` is what a pixel behind a partial occluder of constant transmittance would see; the
+  geometric channels are left as they are (the radiance gradients at the stripe's edge then
+  understate it, which teaches the network to trust the pixel's own samples over G there).
 """
 
 from __future__ import annotations
@@ -24,9 +25,9 @@ import numpy as np
 # depth, depth_var, depth_grad (x, y), then the radiance gradients (x, y)).
 FLIP_X = [4, 5, 6, 14, 15, 16, 22, 24]
 FLIP_Y = [7, 8, 9, 17, 18, 19, 23, 25]
-MAPS = ("g", "r", "target", "coverage", "mask", "reference")
+MAPS = ("g", "r", "target", "coverage", "mask", "tiles", "reference")
 DARK_LOG10 = (-2.5, -0.5)
-"""The range of log10 of a stripe's factor."""
+"""The range of log10 of a darkening stripe's factor; a brightening one is its inverse."""
 DARK_HALF_WIDTH = (0.5, 2.5)
 """The range of a stripe's half width in pixels."""
 
@@ -74,5 +75,5 @@ def augment(b: dict[str, np.ndarray], rng: np.random.Generator, dark: float = 0.
         t[e] = t[e][:, perm]
         if dark and rng.random() < dark:
             darken(r[e], t[e], a["reference"][e], dark_stripe(a["mask"].shape[1:], rng),
-                   float(10 ** rng.uniform(*DARK_LOG10)))
+                   float(10 ** (rng.uniform(*DARK_LOG10) * rng.choice((-1.0, 1.0)))))
     return {**b, **a}

@@ -65,12 +65,26 @@ class CropExamples:
     by it (training and every reconstruction)."""
     mask: np.ndarray
     """(N, H, W) bool: a valid pixel whose tile holds a parent in this slot."""
+    tiles: np.ndarray
+    """(N, H, W) int16 each masked pixel's tile, -1 elsewhere: the conserving output mixes
+    only pixels of one tile (they share the parent and the scale)."""
     wrap: np.ndarray
     """(N,) bool: the parent is the root (the children's azimuth wraps around)."""
     spb: np.ndarray
     """(N,) int32 samples per block of the example's buffer."""
     depth: np.ndarray
     """(N,) int32 depth of the children."""
+    target_var: np.ndarray
+    """(N, 16, H, W) float32 the variance of each GT child's luminance over the scale squared
+    (from the cells' standard errors; 0 where the GT has one sample a cell): what the scores
+    subtract (``evaluate``)."""
+    reference_var: np.ndarray
+    """(N, H, W) float32 the variance of ``reference``, likewise."""
+    target2: np.ndarray
+    """(N, 16, 3, H, W) float32 the children's means in the crop's second GT (independent seed,
+    ``groundtruth.second_gt``), over the scale; shape (0,) where the crop has none."""
+    reference2: np.ndarray
+    """(N, H, W) float32 ``reference`` of the second GT; shape (0,) where there is none."""
 
     def save(self, path: Path) -> None:
         np.savez(path, **{k: getattr(self, k) for k in self.__dataclass_fields__})
@@ -82,6 +96,19 @@ class CropExamples:
         with np.load(path) as f:
             return cls(**{k: (f[k].astype(np.float32) if f[k].dtype == np.float16 and not half
                               else f[k]) for k in cls.__dataclass_fields__})
+
+
+def block_variance(cell_var: np.ndarray, depth: int) -> np.ndarray:
+    """The variance of each depth-``depth`` block's GT mean from its cells' (P, G, G): the mean
+    of n independent cells has variance ``mean(var) / n``; a block finer than a cell takes its
+    cell's (the cell's value is its estimate)."""
+    g = cell_var.shape[1]
+    n = 4 ** int(depth)
+    if n <= g:
+        f = g // n
+        return cell_var.reshape(cell_var.shape[0], n, f, n, f).mean(axis=(2, 4)) / (f * f)
+    r = n // g
+    return np.repeat(np.repeat(cell_var, r, axis=1), r, axis=2)
 
 
 def tile_geometry(crop: Crop, ref_depth: float) -> np.ndarray:
@@ -105,9 +132,17 @@ def crop_examples(folder: str | Path) -> CropExamples | None:
     geo = geometry(feats, G_LAYERS)
     extra = tile_geometry(crop, reference_depth(feats))
     field = crop.gt(slice(None))  # (V, G, G, 3), decoded once
+    field2 = crop.gt2(slice(None)) if crop.has_gt2 else None
+    err = crop.gt_stderr(slice(None))
+    cell_var = (np.zeros(field.shape[:3]) if err is None
+                else err.astype(np.float64) ** 2)  # (V, G, G) luminance
     pyramid: dict[int, np.ndarray] = {}
+    pyramid2: dict[int, np.ndarray] = {}
+    var_pyramid: dict[int, np.ndarray] = {}
     lum = LUMINANCE.astype(np.float64)
     level = field.astype(np.float64).mean((1, 2)) @ lum  # (V,) cells have equal measure
+    level_var = cell_var.mean((1, 2)) / (cell_var.shape[1] * cell_var.shape[2])
+    level2 = None if field2 is None else field2.astype(np.float64).mean((1, 2)) @ lum
     out: dict[str, list[np.ndarray]] = {k: [] for k in CropExamples.__dataclass_fields__}
     brightest = 0.0
     bufs = [crop.buffer(spb, d) for spb, d in crop.buffers()]
@@ -116,6 +151,9 @@ def crop_examples(folder: str | Path) -> CropExamples | None:
     for b in bufs:
         if b.depth not in pyramid:
             pyramid[b.depth] = block_means(field, b.depth)  # (V, 4^d, 4^d, 3)
+            var_pyramid[b.depth] = block_variance(cell_var, b.depth)
+            if field2 is not None:
+                pyramid2[b.depth] = block_means(field2, b.depth)
         grid = pyramid[b.depth]
         pid = b.parents[tile]  # (V, K, 3) each pixel's tile's parents
         has = pid[..., 0] >= 0
@@ -124,6 +162,8 @@ def crop_examples(folder: str | Path) -> CropExamples | None:
         cover = covered_fraction(normal[:, None], cd, cu, cv)  # (V, K, 16)
         v_idx = np.arange(len(pix))[:, None, None]
         target = grid[v_idx, cu, cv]  # (V, K, 16, 3)
+        target_var = var_pyramid[b.depth][v_idx, cu, cv]  # (V, K, 16)
+        target2 = None if field2 is None else pyramid2[b.depth][v_idx, cu, cv]
         # The tile's scale: the mean luminance of its pixels' sample means in the parent.
         mean = b.mean.astype(np.float64)
         lum_mean = (mean @ lum).mean(-1)  # (V, K)
@@ -149,14 +189,23 @@ def crop_examples(folder: str | Path) -> CropExamples | None:
             out["coverage"].append(crop.to_image(cover[:, k]).transpose(2, 0, 1))
             out["scale"].append(crop.to_image(scale[:, k]))
             out["reference"].append(crop.to_image(level / scale[:, k]))
+            out["target_var"].append(crop.to_image(target_var[:, k] / s[:, k, :, 0] ** 2)
+                                     .transpose(2, 0, 1))
+            out["reference_var"].append(crop.to_image(level_var / scale[:, k] ** 2))
+            if target2 is not None:
+                out["target2"].append(crop.to_image(target2[:, k] / s[:, k])
+                                      .transpose(2, 3, 0, 1))
+                out["reference2"].append(crop.to_image(level2 / scale[:, k]))
             out["mask"].append(crop.to_image(ok))
+            out["tiles"].append(crop.to_image(np.where(ok, tile, -1).astype(np.int16), fill=-1))
             root = bool((pid[ok, k, 0] == 0).all())
             out["wrap"].append(np.array(root))
             out["spb"].append(np.array(b.spb, np.int32))
             out["depth"].append(np.array(b.depth, np.int32))
     if not out["g"]:
         return None
-    arrays = {k: np.stack(v) for k, v in out.items()}
-    for k in ("g", "r", "target", "scale", "reference", "coverage"):
+    arrays = {k: np.stack(v) if v else np.zeros(0, np.float32) for k, v in out.items()}
+    for k in ("g", "r", "target", "scale", "reference", "coverage", "target_var",
+              "reference_var", "target2", "reference2"):
         arrays[k] = np.nan_to_num(arrays[k].astype(np.float32), nan=0.0, posinf=0.0)
     return CropExamples(**arrays)

@@ -18,9 +18,9 @@ as much as a bright one), where plain ``l2`` spends the network on the brightest
 geometric-like mean ``exp E[log1p(y)] - 1``, below the mean of a noisy target (Jensen), so it
 learns a biased, darker field; the tests show it failing where ``l2`` succeeds.
 
-``TARGET_CLIP`` bounds a normalized target: a child more than that many times brighter than its
-tile's mean sample (a light the sparse samples missed) is clipped for the loss only, which keeps
-one such block from dominating a batch; it biases only those blocks, and says so here.
+No target is clipped: a clip at ``k`` times the tile's scale cuts exactly the rare bright
+children (a light the sparse samples missed), so the minimiser lies below their mean and the
+field loses the energy of its brightest lobes (``tests/train_r/test_loss.py`` shows it).
 
 ``level_l2`` weighs each child's squared error by ``1 / (|sg(x)| E + REL_EPS E^2)`` with ``E``
 the pixel's GT level (its mean radiance over the whole square, the evaluation's reference), in
@@ -34,6 +34,14 @@ not more. ``E`` is the mean of the pixel's whole GT field, of which a depth-d ch
 ``r_E`` the relative error of ``E`` (the dataset card's median per base scene: 0.1-13 %, so
 below 2 %), and negligibly deeper down.
 
+``field_l2`` (the default) is ``level_l2`` with a level that does not come from the GT: each
+pixel's level ``E`` is the luminance of the prediction's own parent integral (the mean of its
+16 children), detached, floored at ``LEVEL_FRACTION`` of its example's mean level. Every weight
+is then a function of the inputs alone, so the minimiser is ``E[GT | input]`` exactly (the GT
+level's share of the target biased ``level_l2`` by about ``-r_E^2``). It adds the parent
+integral's own squared error, ``parent_weight`` times, over the same weight: the image-space
+error of Fig. 7, which a sum of child errors weighs only through their sum.
+
 **Weighing by samples per block** (``spb_weights``): the raw means' error falls as ``1/spb``,
 so at high spb the network has to be much more exact to beat them, while an unweighted loss
 spends itself on the low-spb examples, whose errors are largest. Each example's terms are
@@ -45,7 +53,6 @@ from __future__ import annotations
 
 import torch
 
-TARGET_CLIP = 1e3
 REL_EPS = 0.01
 """In the tile's normalized units for ``rel_l2``; times the pixel's level squared for
 ``level_l2`` (as the evaluation floors)."""
@@ -68,7 +75,7 @@ def l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
     """Masked mean squared error; prediction, target (B, 16, 3, H, W), mask (B, H, W). Every
     loss takes the pixels' GT levels ``reference`` (B, H, W) (only ``level_l2`` reads it) and
     per-example weights ``weight`` (B,)."""
-    return _masked_mean((prediction - target.clamp(max=TARGET_CLIP)) ** 2, mask, weight)
+    return _masked_mean((prediction - target) ** 2, mask, weight)
 
 
 def rel_l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
@@ -76,7 +83,7 @@ def rel_l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
            ) -> torch.Tensor:
     """Masked relative squared error, weighted by the detached prediction (module docstring)."""
     w = 1.0 / (prediction.detach() ** 2 + REL_EPS)
-    return _masked_mean((prediction - target.clamp(max=TARGET_CLIP)) ** 2 * w, mask, weight)
+    return _masked_mean((prediction - target) ** 2 * w, mask, weight)
 
 
 def log_l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
@@ -100,7 +107,7 @@ def level_l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
         raise ValueError("level-l2 needs the pixels' GT levels (reference)")
     e = reference.clamp(min=LEVEL_MIN)[:, None, None]
     w = 1.0 / (prediction.detach().abs() * e + REL_EPS * e ** 2)
-    return _masked_mean((prediction - target.clamp(max=TARGET_CLIP)) ** 2 * w, mask, weight)
+    return _masked_mean((prediction - target) ** 2 * w, mask, weight)
 
 
 def spb_weights(spb: torch.Tensor, exponent: float) -> torch.Tensor:
@@ -109,4 +116,36 @@ def spb_weights(spb: torch.Tensor, exponent: float) -> torch.Tensor:
     return w / w.mean().clamp(min=1e-12)
 
 
-LOSSES = {"rel-l2": rel_l2, "level-l2": level_l2, "l2": l2, "log-l2": log_l2}
+LEVEL_FRACTION = 0.01
+"""``field_l2``: a pixel's level is floored at this fraction of its example's mean level."""
+
+
+def own_level(prediction: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """(B, H, W) each pixel's level from the detached prediction: the luminance of its parent
+    integral, floored at ``LEVEL_FRACTION`` of the mean over the example's masked pixels and at
+    ``LEVEL_MIN``."""
+    from pipeline.imaging import LUMINANCE
+
+    lum = torch.as_tensor(LUMINANCE, dtype=prediction.dtype, device=prediction.device)
+    e = torch.einsum("bjchw,c->bhw", prediction.detach().clamp(min=0), lum) / prediction.shape[1]
+    m = mask.to(e.dtype)
+    tile = (e * m).sum((1, 2)) / m.sum((1, 2)).clamp(min=1)
+    return torch.maximum(e, LEVEL_FRACTION * tile[:, None, None]).clamp(min=LEVEL_MIN)
+
+
+def field_l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
+             reference: torch.Tensor | None = None, weight: torch.Tensor | None = None,
+             parent_weight: float = 1.0) -> torch.Tensor:
+    """The children's and the parent integral's squared errors over the detached prediction
+    times the pixel's own detached level (module docstring); ``reference`` is not read."""
+    e = own_level(prediction, mask)[:, None, None]  # (B, 1, 1, H, W)
+    w = 1.0 / (prediction.detach().abs() * e + REL_EPS * e ** 2)
+    kids = _masked_mean((prediction - target) ** 2 * w, mask, weight)
+    if not parent_weight:
+        return kids
+    px, py = prediction.mean(1, keepdim=True), target.mean(1, keepdim=True)
+    wp = 1.0 / (px.detach().abs() * e + REL_EPS * e ** 2)
+    return kids + parent_weight * _masked_mean((px - py) ** 2 * wp, mask, weight)
+
+
+LOSSES = {"field-l2": field_l2, "rel-l2": rel_l2, "level-l2": level_l2, "l2": l2, "log-l2": log_l2}

@@ -1,9 +1,12 @@
-"""The train_r report: Fig. 7's comparison of the R-networks and the raw sample means.
+"""The train_r report: Fig. 7's comparison of the R-networks with the baselines that must lose.
 
-``report.json`` and ``report.md`` give, per network and for the raw means, the block and the
-irradiance rMSE on the test split at every (samples per block, depth), each network's ratio to
-the raw means, its inference time per megapixel, and its training time; two plots like Fig. 7:
-error against samples per block (one panel per depth) and error against inference time.
+``report.json`` and ``report.md`` give, on the test split at every (samples per block, depth)
+that is scored, each network's noise-corrected block error beside the raw sample means, the
+all-black field and the second GT (the noise floor), its energy ratio (mean and median over
+pixels), and the image error of the integrated field per samples a pixel (``evaluate``); each
+network's worst ratios to the raw means and to black, its inference time per megapixel and its
+training time; and two plots like Fig. 7: block error against samples per block (one panel per
+depth) and image error against samples a pixel.
 """
 
 from __future__ import annotations
@@ -11,127 +14,119 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from pipeline.storage import atomic_write_bytes, atomic_write_json, atomic_write_text
 
-RAW = "raw means"
-
-
-def _rows(metrics: dict[str, dict[str, Any]]) -> tuple[list[tuple[int, int]], dict]:
-    table: dict[str, dict[tuple[int, int], dict[str, float]]] = {}
-    for kind, m in metrics.items():
-        table[kind] = {(e["spb"], e["depth"]): e for e in m["network"]["errors"]}
-    first = next(iter(metrics.values()))
-    table[RAW] = {(e["spb"], e["depth"]): e for e in first["raw"]["errors"]}
-    keys = sorted({k for t in table.values() for k in t})
-    return keys, table
+BASELINES = ("raw", "black", "noise_floor")
 
 
 def build_report(name: str, metrics: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    keys, table = _rows(metrics)
-    rows = []
-    for spb, depth in keys:
-        raw = table[RAW].get((spb, depth))
-        row: dict[str, Any] = {"spb": spb, "depth": depth}
-        for kind, t in table.items():
-            e = t.get((spb, depth))
-            if e is None:
-                continue
-            row[kind] = {"block_rmse": e["block_rmse"], "irradiance_rmse": e["irradiance_rmse"]}
-            if raw is not None and kind != RAW and raw["block_rmse"] > 0:
-                row[kind]["block_ratio_to_raw"] = e["block_rmse"] / raw["block_rmse"]
-        rows.append(row)
-    return {"manifest": name, "rows": rows,
-            "networks": {k: {"inference_s_per_megapixel":
-                             m["network"].get("inference_s_per_megapixel"),
+    return {"manifest": name,
+            "networks": {k: {"rows": m["rows"], "image": m["image"], "ratio": m["ratio"],
+                             "black_ratio": m["black_ratio"], "image_ratio": m["image_ratio"],
+                             "depths": m.get("depths"),
+                             "inference_s_per_megapixel": m.get("inference_s_per_megapixel"),
                              "train_seconds": m["train_seconds"], "steps": m["steps"],
                              "final_loss": m["final_loss"], "device": m.get("device"),
                              "refinement": m.get("refinement", "none")}
                          for k, m in metrics.items()}}
 
 
-def _seconds(s: float | None) -> str:
-    return "-" if s is None else f"{s:.0f}"
+def _g(x: float | None, fmt: str = ".3g") -> str:
+    return "-" if x is None else format(x, fmt)
 
 
 def markdown(rep: dict[str, Any]) -> str:
-    kinds = list(rep["networks"])
     lines = [f"# R-networks on the test split: {rep['manifest']}", "",
-             "Block rMSE against the GT child means (ratio to the raw sample means); "
-             "irradiance rMSE below. Errors relative to each pixel's GT level "
-             "(`train_r/evaluate.py`).", "",
-             "| spb | depth | " + " | ".join([RAW, *kinds]) + " |",
-             "|---:|---:|" + "---:|" * (len(kinds) + 1)]
-    for r in rep["rows"]:
-        cells = [f"{r[RAW]['block_rmse']:.3g}" if RAW in r else "-"]
-        for k in kinds:
-            e = r.get(k)
-            cells.append("-" if e is None else f"{e['block_rmse']:.3g} "
-                         f"({e.get('block_ratio_to_raw', float('nan')):.2f})")
-        lines.append(f"| {r['spb']} | {r['depth']} | " + " | ".join(cells) + " |")
-    lines += ["", "| spb | depth | " + " | ".join([RAW, *kinds]) + " |",
-              "|---:|---:|" + "---:|" * (len(kinds) + 1)]
-    for r in rep["rows"]:
-        cells = [f"{r[k]['irradiance_rmse']:.3g}" if k in r else "-" for k in [RAW, *kinds]]
-        lines.append(f"| {r['spb']} | {r['depth']} | " + " | ".join(cells) + " |")
-    lines += ["", "| network | refinement | inference (s per megapixel) | training (s) | steps "
+             "Block error `((x - y)^2 - var_y) / E^2` in luminance, with the GT's own variance "
+             "subtracted (the truth scores 0, black about 1 or more), `E` the pixel's GT level; "
+             "energy `sum x / sum y` per pixel; the image error of the integrated field against "
+             "the pixel's GT irradiance, likewise (`train_r/evaluate.py`).", ""]
+    for k, n in rep["networks"].items():
+        lines += [f"## {k} (refinement: {n.get('refinement', 'none')})", "",
+                  f"Worst network/raw {_g(n['ratio'])}, network/black {_g(n['black_ratio'])}, "
+                  f"image network/raw at 64 spp {_g(n['image_ratio'])}.", "",
+                  "| spb | depth | network | raw | black | noise floor | energy mean | "
+                  "energy median | raw energy mean | pixels |",
+                  "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in n["rows"]:
+            lines.append(f"| {r['spb']} | {r['depth']} | {_g(r['network'])} | {_g(r['raw'])} | "
+                         f"{_g(r['black'])} | {_g(r['noise_floor'])} | "
+                         f"{_g(r['energy_mean'], '.3f')} | {_g(r['energy_median'], '.3f')} | "
+                         f"{_g(r['raw_energy_mean'], '.3f')} | {r['pixels']} |")
+        lines += ["", "| spp | network | raw | black | noise floor |", "|---:|---:|---:|---:|---:|"]
+        for r in n["image"]:
+            lines.append(f"| {r['spp']} | {_g(r['network'])} | {_g(r['raw'])} | "
+                         f"{_g(r['black'])} | {_g(r['noise_floor'])} |")
+        lines.append("")
+    lines += ["| network | refinement | inference (s per megapixel) | training (s) | steps "
               "| device |", "|---|---|---:|---:|---:|---|"]
     for k, n in rep["networks"].items():
         lines.append(f"| {k} | {n.get('refinement', 'none')} | "
-                     f"{n['inference_s_per_megapixel']:.3g} | "
-                     f"{_seconds(n['train_seconds'])} | {n['steps']} | {n['device']} |")
+                     f"{_g(n['inference_s_per_megapixel'])} | "
+                     f"{_g(n['train_seconds'], '.0f')} | {n['steps']} | {n['device']} |")
     return "\n".join(lines) + "\n"
 
 
-def figures(rep: dict[str, Any]) -> dict[str, bytes]:
+def _png(fig: Any) -> bytes:
     import io
 
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _positive(pts: list[tuple[float, float | None]]) -> list[tuple[float, float]]:
+    """Noise-corrected errors can be at or below 0 (the truth's): a log axis shows the rest."""
+    return [(x, y) for x, y in pts if y is not None and y > 0]
+
+
+def figures(rep: dict[str, Any]) -> dict[str, bytes]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    kinds = [RAW, *rep["networks"]]
-    depths = sorted({r["depth"] for r in rep["rows"]})
-    out = {}
-    fig, axes = plt.subplots(1, len(depths), figsize=(4 * len(depths), 3.2), squeeze=False)
-    for ax, d in zip(axes[0], depths, strict=True):
-        rows = [r for r in rep["rows"] if r["depth"] == d]
-        for k in kinds:
-            pts = [(r["spb"], r[k]["block_rmse"]) for r in rows if k in r]
+    nets = rep["networks"]
+    first = next(iter(nets.values()))
+    depths = sorted({r["depth"] for r in first["rows"]})
+    fig, axes = plt.subplots(1, max(len(depths), 1), figsize=(4 * max(len(depths), 1), 3.2),
+                             squeeze=False)
+    for ax, d in zip(axes[0], depths, strict=False):
+        for k, n in nets.items():
+            pts = _positive([(r["spb"], r["network"]) for r in n["rows"] if r["depth"] == d])
             if pts:
-                x, y = zip(*pts, strict=True)
-                ax.plot(x, y, "o-" if k != RAW else "k--", label=k)
+                ax.plot(*zip(*pts, strict=True), "o-", label=k)
+        for b, style in zip(BASELINES, ("k--", "k:", "k-."), strict=True):
+            pts = _positive([(r["spb"], r[b]) for r in first["rows"] if r["depth"] == d])
+            if pts:
+                ax.plot(*zip(*pts, strict=True), style, label=b)
         ax.set(xscale="log", yscale="log", xlabel="samples per block", title=f"depth {d}")
-    axes[0][0].set_ylabel("block rMSE")
+    axes[0][0].set_ylabel("block error")
     axes[0][-1].legend(fontsize=7)
-    buf = io.BytesIO()
-    fig.tight_layout()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    out["error_vs_spp.png"] = buf.getvalue()
+    out = {"error_vs_spp.png": _png(fig)}
     fig, ax = plt.subplots(figsize=(4.5, 3.2))
-    for k, n in rep["networks"].items():
-        err = [r[k]["block_rmse"] for r in rep["rows"] if k in r]
-        ax.plot([n["inference_s_per_megapixel"]], [float(np.mean(err))], "o", label=k)
-    raw = [r[RAW]["block_rmse"] for r in rep["rows"] if RAW in r]
-    ax.axhline(float(np.mean(raw)), color="k", ls="--", label=RAW)
-    ax.set(xscale="log", yscale="log", xlabel="inference time (s per megapixel)",
-           ylabel="mean block rMSE")
+    for k, n in nets.items():
+        pts = _positive([(r["spp"], r["network"]) for r in n["image"]])
+        if pts:
+            ax.plot(*zip(*pts, strict=True), "o-", label=k)
+    for b, style in zip(BASELINES, ("k--", "k:", "k-."), strict=True):
+        pts = _positive([(r["spp"], r[b]) for r in first["image"]])
+        if pts:
+            ax.plot(*zip(*pts, strict=True), style, label=b)
+    ax.set(xscale="log", yscale="log", xlabel="samples a pixel", ylabel="image error")
     ax.legend(fontsize=7)
-    buf = io.BytesIO()
-    fig.tight_layout()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    out["error_vs_time.png"] = buf.getvalue()
+    out["image_error_vs_spp.png"] = _png(fig)
     return out
 
 
 def write_report(root: Path, name: str, metrics: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """The report of the networks that finished (none finished: a report that says so)."""
     if not metrics:
-        rep: dict[str, Any] = {"manifest": name, "rows": [], "networks": {}}
+        rep: dict[str, Any] = {"manifest": name, "networks": {}}
         atomic_write_json(root / "report.json", rep)
         atomic_write_text(root / "report.md", f"# R-networks: {name}\n\nNo network finished "
                           "training; see logs/train_r.log.\n")

@@ -87,7 +87,15 @@ class TrainRStage(Stage):
         import torch
 
         from pipeline.networks.io import save_weights
-        from pipeline.train_r.evaluate import BLEND, choose_prior, prior_name, score
+        from pipeline.train_r.evaluate import (
+            BLEND,
+            choose_prior,
+            column,
+            image_ratio,
+            prior_name,
+            score,
+            worst_ratio,
+        )
         from pipeline.train_r.prepare import prepare
         from pipeline.train_r.refine import train_blend
         from pipeline.train_r.train import train_network
@@ -119,10 +127,17 @@ class TrainRStage(Stage):
 
             return SummaryWriter(str(path))
 
+        depths = set(ctx.manifest.groundtruth.dense_depths())
+        if not depths:
+            gt = ctx.manifest.groundtruth
+            raise InputError(f"train_r: no block depth of groundtruth.block_depths "
+                             f"{gt.block_depths} has {gt.min_gt_samples_per_block} GT samples "
+                             f"a block (groundtruth.min_gt_samples_per_block); raise "
+                             f"gt_samples_per_cell or use coarser depths")
         result = train_network(kind, train_files, rcfg, cfg, seed=ctx.seed32("train", kind),
                                work=work, device=ctx.device, inputs=inputs,
                                validation=val_files,
-                               progress=ctx.progress, writer_factory=writer)
+                               progress=ctx.progress, writer_factory=writer, depths=depths)
         net, norm = result.net, result.normalization
         head, blend_loss = None, None
         if cfg.blend_steps:
@@ -134,24 +149,27 @@ class TrainRStage(Stage):
                                            desc=f"{ctx.task.id} blend")
             head = head.cpu()  # the scoring runs it on the CPU
         prior, prior_ratios = (choose_prior(net, norm, val_files, cfg.prior_samples,
-                                            ctx.device, inputs, head)
+                                            ctx.device, inputs, head, depths)
                                if cfg.prior_samples or head is not None else (None, {}))
         chosen = head if prior == BLEND else None
         meta = {"kind": kind, "inputs": inputs, "config": rcfg.model_dump(mode="json"),
                 "normalization": norm.to_json(), "steps": result.steps,
-                "prior_samples": None if prior == BLEND else prior}
+                "prior_samples": None if prior == BLEND else prior,
+                "depths": sorted(depths)}
         # save_weights copies the weights to the CPU
         save_weights(ctx.out_dir / WEIGHTS, net, meta, blend=chosen)
-        nets, raw, speed = score(net, norm, test_files, ctx.device, inputs,
-                                 (prior,) if prior is None else (prior, None), chosen)
+        sc, speed = score(net, norm, test_files, ctx.device, inputs,
+                          (prior,) if prior is None else (prior, None), chosen, depths)
         atomic_write_json(ctx.out_dir / METRICS, {
-            "kind": kind, "inputs": inputs,
-            "network": {"errors": nets[prior].table(), "inference_s_per_megapixel": speed},
-            "raw": {"errors": raw.table()},
+            "kind": kind, "inputs": inputs, "depths": sorted(depths),
+            "rows": sc.rows(column(prior)), "image": sc.image_rows(column(prior)),
+            "ratio": worst_ratio(sc, column(prior)),
+            "black_ratio": worst_ratio(sc, column(prior), "black"),
+            "image_ratio": image_ratio(sc, column(prior)),
+            "inference_s_per_megapixel": speed,
             "refinement": prior_name(prior), "prior_samples": meta["prior_samples"],
             "validation_prior_ratios": prior_ratios, "blend_final_loss": blend_loss,
-            "network_without_prior": (None if prior is None
-                                      else {"errors": nets[None].table()}),
+            "rows_without_prior": None if prior is None else sc.rows(column(None)),
             "train_seconds": result.seconds, "final_loss": result.final_loss,
             "validation_loss": result.validation_loss,
             "steps": result.steps, "device": ctx.device,

@@ -43,15 +43,17 @@ NORM_CROPS = 16
 class ExampleStore:
     """Random access to the examples of prepared crops, with a bounded cache of crops."""
 
-    def __init__(self, files: list[Path], cached: int) -> None:
+    def __init__(self, files: list[Path], cached: int, depths: set[int] | None = None) -> None:
+        """``depths``: the block depths whose examples are drawn (None: all)."""
         self.files, self.cached = files, cached
         self._cache: OrderedDict[int, CropExamples] = OrderedDict()
-        counts = []
-        for f in files:
+        rows = []
+        for i, f in enumerate(files):
             with np.load(f) as z:
-                counts.append(int(z["wrap"].shape[0]))
-        self.index = np.array([(i, j) for i, n in enumerate(counts) for j in range(n)],
-                              np.int64).reshape(-1, 2)
+                d = np.asarray(z["depth"])
+            keep = np.ones(len(d), bool) if depths is None else np.isin(d, sorted(depths))
+            rows += [(i, j) for j in np.flatnonzero(keep)]
+        self.index = np.array(rows, np.int64).reshape(-1, 2)
 
     def crop(self, i: int) -> CropExamples:
         if i in self._cache:
@@ -68,7 +70,8 @@ class ExampleStore:
         input set ``inputs``."""
         parts = [(self.crop(int(i)), int(j)) for i, j in self.index[picks]]
         out = {k: np.stack([getattr(c, k)[j] for c, j in parts])
-               for k in ("g", "r", "target", "coverage", "mask", "wrap", "reference", "spb")}
+               for k in ("g", "r", "target", "coverage", "mask", "tiles", "wrap", "reference",
+                         "spb")}
         for k in (*HALF, "reference"):
             out[k] = out[k].astype(np.float32)
         out["g"], out["r"] = select_inputs(out["g"], out["r"], inputs)
@@ -97,6 +100,11 @@ def to_tensors(b: dict[str, np.ndarray], device: str) -> dict[str, torch.Tensor]
     return {k: torch.as_tensor(np.ascontiguousarray(v), device=device) for k, v in b.items()}
 
 
+def loss_options(cfg: TrainRConfig) -> dict[str, Any]:
+    """The loss's keyword options from the manifest (``field-l2``'s parent weight)."""
+    return {"parent_weight": cfg.parent_weight} if cfg.loss == "field-l2" else {}
+
+
 @dataclass
 class TrainResult:
     net: torch.nn.Module
@@ -114,11 +122,14 @@ class TrainResult:
 VALIDATION_EXAMPLES = 32
 
 
-def validation_batch(files: list[Path], inputs: str, seed: int) -> dict[str, np.ndarray] | None:
+def validation_batch(files: list[Path], inputs: str, seed: int,
+                     depths: set[int] | None = None) -> dict[str, np.ndarray] | None:
     """A fixed sample of the validation split's examples (None without a validation split)."""
     if not files:
         return None
-    store = ExampleStore(files, len(files))
+    store = ExampleStore(files, len(files), depths)
+    if len(store.index) == 0:
+        return None
     rng = np.random.default_rng([seed, 1])
     picks = rng.choice(len(store.index), min(VALIDATION_EXAMPLES, len(store.index)),
                        replace=False)
@@ -129,18 +140,20 @@ def covered(net: torch.nn.Module, norm: Normalization, x: dict[str, torch.Tensor
             ) -> torch.Tensor:
     """The network's child values times the children's covered fractions (the GT is 0 below
     the pixel's surface, ``networks.coverage``)."""
-    return net(norm.apply(x["g"]), x["r"], x["wrap"]) * x["coverage"][:, :, None]
+    return net(norm.apply(x["g"]), x["r"], x["wrap"], x["coverage"], x["tiles"])
 
 
 @torch.no_grad()
 def validation_loss(net: torch.nn.Module, norm: Normalization, batch: dict[str, np.ndarray],
-                    loss_fn: Callable[..., torch.Tensor], device: str) -> float:
+                    loss_fn: Callable[..., torch.Tensor], device: str,
+                    options: dict[str, Any] | None = None) -> float:
+    options = options or {}
     net.eval()
     total, n = 0.0, len(batch["wrap"])
     for i in range(0, n, 8):
         x = to_tensors({k: v[i:i + 8] for k, v in batch.items()}, device)
         total += float(loss_fn(covered(net, norm, x), x["target"], x["mask"],
-                               x["reference"])) * len(x["wrap"])
+                               x["reference"], None, **options)) * len(x["wrap"])
     net.train()
     return total / max(n, 1)
 
@@ -149,11 +162,13 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
                   seed: int, work: Path, device: str = "cpu", inputs: str = "paper",
                   validation: list[Path] | None = None,
                   progress: Callable[..., Any] | None = None,
-                  writer_factory: Callable[[Path], Any] | None = None) -> TrainResult:
-    """Train ``kind`` on input set ``inputs`` of the prepared example ``files``; resume from
-    ``work``'s checkpoint. With ``validation`` files, the loss on a fixed sample of their
-    examples is logged at every checkpoint (``loss/validation``)."""
-    store = ExampleStore(files, cfg.cached_crops)
+                  writer_factory: Callable[[Path], Any] | None = None,
+                  depths: set[int] | None = None) -> TrainResult:
+    """Train ``kind`` on input set ``inputs`` of the prepared example ``files`` (their
+    examples of block ``depths``; None: all); resume from ``work``'s checkpoint. With
+    ``validation`` files, the loss on a fixed sample of their examples is logged at every
+    checkpoint (``loss/validation``)."""
+    store = ExampleStore(files, cfg.cached_crops, depths)
     if len(store.index) == 0:
         raise ValueError("the train split has no examples")
     torch.manual_seed(seed % 2**63)
@@ -177,7 +192,7 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
     if norm is None:
         norm = measure_normalization(store, inputs)
     writer = writer_factory(work / "tensorboard") if writer_factory else None
-    val = validation_batch(validation or [], inputs, seed)
+    val = validation_batch(validation or [], inputs, seed, depths)
     val_loss: float | None = None
     t0, pixels = time.perf_counter(), 0.0
     bar = progress(total=cfg.steps, desc=kind, initial=start) if progress else None
@@ -191,7 +206,8 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
         net.train()
         weight = (spb_weights(x["spb"], cfg.spb_weight_exponent)
                   if cfg.spb_weight_exponent else None)
-        loss = loss_fn(covered(net, norm, x), x["target"], x["mask"], x["reference"], weight)
+        loss = loss_fn(covered(net, norm, x), x["target"], x["mask"], x["reference"], weight,
+                       **loss_options(cfg))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.clip_grad_norm:
@@ -209,7 +225,7 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
             writer.add_scalar("throughput/pixels_per_s", pixels / dt, done)
         if done % cfg.checkpoint_every == 0 or done == cfg.steps:
             if val is not None:
-                val_loss = validation_loss(net, norm, val, loss_fn, device)
+                val_loss = validation_loss(net, norm, val, loss_fn, device, loss_options(cfg))
                 if writer is not None:
                     writer.add_scalar("loss/validation", val_loss, done)
             buf = io.BytesIO()
@@ -229,6 +245,6 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
     if writer is not None:
         writer.close()
     if val is not None and val_loss is None:  # resumed at the last step: nothing ran
-        val_loss = validation_loss(net, norm, val, loss_fn, device)
+        val_loss = validation_loss(net, norm, val, loss_fn, device, loss_options(cfg))
     seconds = None if spent is None else spent + time.perf_counter() - t0
     return TrainResult(net, norm, cfg.steps, seconds, last_loss, val_loss)

@@ -32,7 +32,9 @@ def run(mi, tmp_path_factory):
         "groundtruth": {"crop_size": 12, "crops_per_variant": 2, "feature_spp": 2,
                         "gt_resolution": 16, "gt_samples_per_cell": 2,
                         "samples_per_block": [1, 2, 4], "block_depths": [1, 2, 3],
-                        "parents_per_tile": 4}})
+                        "parents_per_tile": 4,
+                        # every split: a crop's data must not depend on its split's label
+                        "second_gt": ["train", "validation", "test"]}})
     out = d / "run"
     run_stage(ScenegenStage(), m, out, SerialExecutor(), progress=False)
     report = run_stage(GroundtruthStage(), m, out, SerialExecutor(), progress=False)
@@ -233,3 +235,25 @@ def test_split_lists_and_moving_a_scene_relabels_the_same_data(run, tmp_path):
         zb = {p.relative_to(new.tasks[tid]): p.read_bytes()
               for p in (new.tasks[tid] / "field.zarr").rglob("*") if p.is_file()}
         assert za == zb, tid
+
+
+def test_the_second_gt_is_an_independent_draw_of_the_same_field(run):
+    _, out, _ = run
+    z = []
+    for folder in StageOutputs.load(out, "groundtruth").tasks.values():
+        crop = open_crop(folder)
+        assert crop.has_gt2 and crop.meta["rays"]["gt2"] > 0
+        a, b = crop.gt(slice(None)), crop.gt2(slice(None))
+        assert a.shape == b.shape and not np.array_equal(a, b)
+        # Per pixel, the two irradiances agree within their errors (each GT's error from the
+        # first's cell errors: the same sample counts).
+        ea, eb = (x.astype(np.float64).mean((1, 2)) @ LUMINANCE for x in (a, b))
+        se = np.sqrt((crop.gt_stderr(slice(None)).astype(np.float64) ** 2).sum((1, 2))) / 256
+        ok = se > 0
+        z.append((ea - eb)[ok] / (np.sqrt(2) * se[ok]))
+    z = np.concatenate(z)
+    assert len(z) > 100
+    # Robust location and spread: a cell that finds the light in one draw only is a heavy tail
+    # that a 2-sample error estimate cannot see.
+    spread = 1.4826 * np.median(np.abs(z - np.median(z)))
+    assert abs(np.median(z)) < 0.15 and 0.6 < spread < 1.5, (np.median(z), spread)

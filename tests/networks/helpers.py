@@ -7,7 +7,10 @@ import torch
 from pipeline.manifest.schema import RNetworkConfig
 
 TINY = RNetworkConfig(image_layers=2, image_kernels=6, image_kernel_size=3, block_features=3,
-                      direction_layers=2, direction_kernels=5, direction_kernel_size=3)
+                      direction_layers=2, direction_kernels=5, direction_kernel_size=3,
+                      output="direct")
+"""The kinds' own layers (their outputs as they come): the conserving output is tested in
+``test_conserve``."""
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 
 

@@ -11,7 +11,7 @@ from pipeline.networks.layers import DirectionStack, pad_direction
 from pipeline.networks.rnet import R_KINDS, make_r_network
 from tests.networks.helpers import DEVICES, TINY, inputs, roll_b
 
-PAPER = RNetworkConfig()
+PAPER = RNetworkConfig(output="direct")
 
 
 def _conv(cin: int, cout: int, k: int) -> int:
@@ -194,7 +194,8 @@ def test_initialization_is_seeded_xavier(kind):
 def test_tiny_network_overfits_a_fixed_batch():
     torch.manual_seed(10)
     cfg = RNetworkConfig(image_layers=2, image_kernels=16, image_kernel_size=3, block_features=4,
-                         direction_layers=2, direction_kernels=16, direction_kernel_size=3)
+                         direction_layers=2, direction_kernels=16, direction_kernel_size=3,
+                         output="direct")
     net = make_r_network(cfg, "image-direction", 5)
     g, r = inputs(2, 5, 4, 4, seed=11)
     target = torch.randn(2, 16, 3, 4, 4, generator=torch.Generator().manual_seed(12))

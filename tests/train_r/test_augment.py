@@ -16,7 +16,8 @@ def _batch(rng: np.random.Generator, n: int = 6, h: int = 12, w: int = 10) -> di
     r[:, :, 3] = np.log1p(t.mean(2) ** 2)
     return {"g": rng.normal(size=(n, 32, h, w)).astype(np.float32), "r": r, "target": t,
             "coverage": np.ones((n, 16, h, w), np.float32),
-            "mask": np.ones((n, h, w), bool), "reference": t.mean((1, 2)),
+            "mask": np.ones((n, h, w), bool), "tiles": np.zeros((n, h, w), np.int16),
+            "reference": t.mean((1, 2)),
             "wrap": np.zeros(n, bool)}
 
 
@@ -41,7 +42,8 @@ def test_a_dark_stripe_scales_one_line_of_pixels_by_one_factor():
     changed = ~np.isclose(ratio, 1.0)
     k = np.unique(np.round(ratio[changed], 5))
     assert changed.any() and len(k) == 1
-    assert 10 ** DARK_LOG10[0] * 0.999 <= k[0] <= 10 ** DARK_LOG10[1] * 1.001
+    lg = abs(np.log10(k[0]))
+    assert -DARK_LOG10[1] * 0.999 <= lg <= -DARK_LOG10[0] * 1.001
     region = changed[0, 0]
     assert (changed == region).all()  # every child and channel of a stripe pixel
     assert 0 < region.mean() < 0.5
@@ -53,3 +55,21 @@ def test_dark_stripes_are_lines_of_the_drawn_width():
     sizes = [dark_stripe((25, 25), rng).sum() for _ in range(200)]
     assert np.median(sizes) > 10  # a 1-5 pixel wide line through a 25-pixel crop
     assert max(sizes) < 25 * 25 / 2
+
+
+def test_stripes_darken_and_brighten_with_equal_odds():
+    # A one-sided stripe taught the network that a pixel is darker than its neighbours more
+    # often than it is: the field came out dark. The factor's log is symmetric about 0.
+    b = _batch(np.random.default_rng(5), n=1, h=25, w=25)
+    logs = []
+    for seed in range(200):
+        plain = augment(b, np.random.default_rng(seed), dark=0.0)
+        dark = augment(b, np.random.default_rng(seed), dark=1.0)
+        ratio = dark["target"] / plain["target"]
+        changed = ~np.isclose(ratio, 1.0)
+        if changed.any():
+            logs.append(float(np.log10(ratio[changed][0])))
+    logs = np.array(logs)
+    assert len(logs) > 150
+    assert 0.35 < (logs > 0).mean() < 0.65
+    assert abs(logs.mean()) < 0.25  # a one-sided stripe has mean log10 k = -1.5

@@ -12,7 +12,8 @@ from pipeline.networks import make_r_network
 from pipeline.train_r.loss import LOSSES, spb_weights
 
 CFG = RNetworkConfig(image_layers=1, image_kernels=8, image_kernel_size=1, block_features=4,
-                     direction_layers=1, direction_kernels=8, direction_kernel_size=3)
+                     direction_layers=1, direction_kernels=8, direction_kernel_size=3,
+                     output="direct")  # the losses' minimisers, not the conserving output's
 H = W = 4
 
 
@@ -57,7 +58,7 @@ def _fit(loss_name: str) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("loss", ["rel-l2", "level-l2", "l2"])
+@pytest.mark.parametrize("loss", ["field-l2", "rel-l2", "level-l2", "l2"])
 def test_unbiased_losses_recover_the_clean_field_from_noisy_targets(loss):
     assert _fit(loss) == pytest.approx(1.0, abs=0.06)
 
@@ -122,3 +123,31 @@ def test_spb_weights_grow_with_spb_and_average_to_one():
     w = spb_weights(spb, 1.0)
     assert torch.allclose(w.mean(), torch.tensor(1.0)) and torch.allclose(w / w[0], spb / 1.0)
     assert torch.equal(spb_weights(spb, 0.0), torch.ones(4))
+
+
+def _minimiser(loss_name: str, target: torch.Tensor, clip: float | None = None) -> float:
+    """The value one free child value converges to under ``loss_name`` against a fixed batch
+    of targets (B, 16, 3, 1, 1), each example one noisy draw of the same child."""
+    theta = torch.zeros((), requires_grad=True)
+    opt = torch.optim.Adam([theta], lr=0.05)
+    y = target if clip is None else target.clamp(max=clip)
+    mask = torch.ones(target.shape[0], 1, 1, dtype=torch.bool)
+    level = torch.full((target.shape[0], 1, 1), float(target.mean()))
+    for _ in range(3000):
+        x = torch.exp(theta).expand_as(target)
+        loss = LOSSES[loss_name](x, y, mask, level)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return float(torch.exp(theta.detach()))
+
+
+def test_field_l2_keeps_a_rare_bright_lobe_that_a_target_clip_cuts():
+    # One draw in 200 lands on a lobe 5e3 times the background: the mean is 26 times the
+    # background. The loss's minimiser is the mean; a target clip at 1e3 (the one this
+    # project used) keeps a fifth of the lobe's energy.
+    t = torch.ones(200, 16, 3, 1, 1, dtype=torch.float64)
+    t[7] = 5e3
+    mean = float(t.mean())
+    assert _minimiser("field-l2", t) == pytest.approx(mean, rel=0.05)
+    assert _minimiser("field-l2", t, clip=1e3) < 0.3 * mean

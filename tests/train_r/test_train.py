@@ -74,11 +74,15 @@ def test_children_below_the_pixels_surface_have_coverage_0_and_a_zero_target(mi,
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("loss", ["rel-l2", "level-l2"])
+@pytest.mark.parametrize("loss", ["field-l2", "rel-l2", "level-l2"])
 def test_training_on_a_1e5_light_and_a_near_black_room_stays_finite(hdr_crops, tmp_path, loss):
+    # No target clip and no gradient clip (they cut the bright lobes): the loss of one batch
+    # that holds the light is huge, so learning is judged on a fixed set of examples.
     files = prepare(list(hdr_crops.values()), tmp_path / "prepared")
     cfg = TrainRConfig(steps=60, batch_size=4, checkpoint_every=30, log_every=10, loss=loss,
                        dark_stripes=0.5)
+    first = train_network("image-direction", files, RCFG, cfg.model_copy(update={"steps": 1}),
+                          seed=3, work=tmp_path / "work1", validation=files).validation_loss
     losses = []
 
     class Writer:
@@ -90,9 +94,10 @@ def test_training_on_a_1e5_light_and_a_near_black_room_stays_finite(hdr_crops, t
             pass
 
     res = train_network("image-direction", files, RCFG, cfg, seed=3, work=tmp_path / "work",
-                        writer_factory=lambda p: Writer())
+                        writer_factory=lambda p: Writer(), validation=files)
     assert all(np.isfinite(losses)) and len(losses) == 6
-    assert np.mean(losses[-2:]) < np.mean(losses[:2])  # it learns, it does not diverge
+    assert np.isfinite(res.validation_loss)
+    assert res.validation_loss < first  # it learns, it does not diverge
     for p in res.net.parameters():
         assert torch.isfinite(p).all()
 
@@ -308,9 +313,9 @@ def test_the_stage_chooses_the_prior_on_the_validation_split_and_stores_it(mi, t
     assert meta["prior_samples"] == chosen
     assert (load_blend(folder / WEIGHTS) is not None) == (metrics["refinement"] == "blend")
     if metrics["refinement"] == "none":
-        assert metrics["network_without_prior"] is None
+        assert metrics["rows_without_prior"] is None
     else:
-        assert metrics["network"] != metrics["network_without_prior"]
+        assert metrics["rows"] != metrics["rows_without_prior"]
     gt = StageOutputs.load(root, "groundtruth")
     no_validation = StageOutputs(gt.stage, gt.root, {t: f for t, f in gt.tasks.items()
                                                      if not t.startswith("bright")})

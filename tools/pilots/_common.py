@@ -7,7 +7,7 @@ from pathlib import Path
 
 from pipeline.runner.task import source_hash
 from pipeline.train_r import examples, prepare
-from pipeline.train_r.evaluate import Scores, per_spb, predict, raw_means, worst_ratio
+from pipeline.train_r.evaluate import Scores, predict, worst_ratio
 from pipeline.train_r.examples import CropExamples
 
 
@@ -36,19 +36,19 @@ def living_room_sets(runs: Path) -> dict[str, list[Path]]:
 
 def bench_ratios(preds, files: list[Path]) -> dict:
     """``bench reconstruct``'s ratio for each prediction ``preds(ex)`` returns (a dict: name ->
-    child values): (the worst over spb, {spb: network/raw block rMSE})."""
-    nets: dict = {}
-    raw = Scores()
+    child values): (the worst over rows, {"spb/depth": network/raw block error}), by the
+    noise-corrected block error of ``train_r.evaluate``."""
+    sc = Scores()
+    names: list[str] = []
     for f in files:
         ex = CropExamples.load(f)
-        raw.add(raw_means(ex), ex)
+        sc.add_baselines(ex)
         for name, pred in preds(ex).items():
-            nets.setdefault(name, Scores()).add(pred, ex)
-    out = {}
-    for name, sc in nets.items():
-        rows = {s: a / b for s, (a, b) in per_spb(sc, raw).items()}
-        out[name] = (worst_ratio(sc, raw), rows)
-    return out
+            sc.add(name, pred, ex)
+            names += [] if name in names else [name]
+    return {name: (worst_ratio(sc, name),
+                   {f"{s}/d{d}": sc.block(name, s, d) / sc.block("raw", s, d)
+                    for s, d in sc.keys()}) for name in names}
 
 
 def print_ratios(sets: dict[str, list[Path]], preds) -> None:
@@ -60,11 +60,10 @@ def print_ratios(sets: dict[str, list[Path]], preds) -> None:
 
 
 def test_table(net, norm, inputs: str, files: list[Path]) -> list[tuple[int, int, float, float]]:
-    """(spb, depth, network block rMSE, raw block rMSE) over ``files``."""
-    sn, sr = Scores(), Scores()
+    """(spb, depth, network block error, raw block error) over ``files``."""
+    sc = Scores()
     for f in files:
         ex = CropExamples.load(f)
-        sn.add(predict(net, norm, ex, "cpu", inputs)[0], ex)
-        sr.add(raw_means(ex), ex)
-    return [(a["spb"], a["depth"], a["block_rmse"], b["block_rmse"])
-            for a, b in zip(sn.table(), sr.table(), strict=True)]
+        sc.add_baselines(ex)
+        sc.add("network", predict(net, norm, ex, "cpu", inputs)[0], ex)
+    return [(r["spb"], r["depth"], r["network"], r["raw"]) for r in sc.rows("network")]

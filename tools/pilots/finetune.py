@@ -23,7 +23,7 @@ from pipeline.networks import load_weights
 from pipeline.networks.inputs import Normalization
 from pipeline.train_r.augment import augment
 from pipeline.train_r.evaluate import predict
-from pipeline.train_r.loss import LOSSES, REL_EPS, TARGET_CLIP, spb_weights
+from pipeline.train_r.loss import LOSSES, REL_EPS, spb_weights
 from pipeline.train_r.train import ExampleStore, covered, to_tensors
 from tools.pilots._common import living_room_sets, print_ratios, split_files, test_table
 
@@ -32,7 +32,7 @@ def integral_term(x: torch.Tensor, y: torch.Tensor, mask: torch.Tensor, level: t
                   ) -> torch.Tensor:
     """The parent's integral (mean of the children) against its GT, over ``|sg(X)| E + eps E^2``."""
     m = mask[:, None].to(x.dtype)
-    xi, yi = x.mean(1), y.clamp(max=TARGET_CLIP).mean(1)
+    xi, yi = x.mean(1), y.mean(1)
     e = level.clamp(min=1e-6)[:, None]
     w = 1.0 / (xi.detach().abs() * e + REL_EPS * e ** 2)
     return ((xi - yi) ** 2 * w * m).sum() / (m.sum() * 3).clamp(min=1.0)

@@ -20,11 +20,15 @@ import torch
 
 from pipeline.networks import load_weights
 from pipeline.networks.inputs import Normalization
-from pipeline.train_r.evaluate import EPS, levels, predict, raw_means
+from pipeline.train_r.evaluate import levels, predict, raw_means
 from pipeline.train_r.examples import CropExamples
 from tools.pilots._common import newest
 
 WORST = 1e-3
+
+EPS = 0.01
+"""The former block score's floor, times the pixel's level squared (the score this pilot
+examined)."""
 
 
 def main() -> None:

@@ -1,0 +1,124 @@
+"""The conserving output (networks.conserve): the children's mean is the kernel's integral, the
+kernel sees only geometry, and a bright lobe keeps its energy over many sample draws."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.manifest.schema import RNetworkConfig
+from pipeline.networks.conserve import MIN_COVER, conserve, parent_integral
+from pipeline.networks.rnet import R_KINDS, make_r_network
+
+CFG = RNetworkConfig(image_layers=2, image_kernels=8, image_kernel_size=3, block_features=3,
+                     direction_layers=2, direction_kernels=6, direction_kernel_size=3,
+                     integral_kernel=5, integral_layers=2, integral_kernels=8)
+
+
+def _encoded(means: np.ndarray, c: int = 5) -> torch.Tensor:
+    """(B, 16, c, H, W) inputs whose channels 0-2 are ``log1p`` of the child means."""
+    r = np.zeros(means.shape[:2] + (c,) + means.shape[3:], np.float32)
+    r[:, :, :3] = np.log1p(means)
+    return torch.as_tensor(r)
+
+
+@pytest.mark.parametrize("kind", R_KINDS)
+def test_the_childrens_mean_is_the_kernels_integral_whatever_the_shape(kind):
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    net = make_r_network(CFG, kind, 6, 5)
+    for p in net.parameters():  # any weights: the identity holds for all of them
+        p.data.normal_(0, 0.3)
+    means = rng.exponential(1.0, (2, 16, 3, 6, 7))
+    r = _encoded(means)
+    g = torch.randn(2, 6, 6, 7)
+    cover = torch.as_tensor(rng.uniform(0.3, 1.0, (2, 16, 6, 7)), dtype=torch.float32)
+    out = net(g, r, torch.tensor([True, False]), cover, None)
+    assert torch.isfinite(out).all() and (out >= 0).all()
+    logits = net.kernel(g)
+    want = parent_integral(torch.as_tensor(means, dtype=torch.float32).mean(1), cover.mean(1),
+                           torch.ones(2, 6, 7, dtype=torch.bool), logits, CFG.integral_kernel)
+    torch.testing.assert_close(out.mean(1), want, rtol=1e-4, atol=1e-6)
+
+
+def test_the_kernel_sees_no_radiance():
+    # The radiance gradients (G channels 24-25) and the children come from the samples: the
+    # kernel's weights must not depend on them, or they would correlate with the noise.
+    torch.manual_seed(1)
+    net = make_r_network(CFG, "image-direction", 28, 5)
+    g = torch.randn(1, 28, 5, 5)
+    g2 = g.clone()
+    g2[:, 24:26] = torch.randn(1, 2, 5, 5) * 10
+    torch.testing.assert_close(net.kernel(g), net.kernel(g2))
+    g3 = g.clone()
+    g3[:, 0] += 1.0
+    assert not torch.allclose(net.kernel(g), net.kernel(g3))
+
+
+def test_other_tiles_invalid_and_uncovered_neighbours_carry_no_weight():
+    p = torch.ones(1, 3, 5, 5)
+    p[0, :, 0, 0] = 1e6  # outside the tile's valid pixels
+    p[0, :, 4, 4] = 1e6  # valid, but its parent lies below its surface
+    valid = torch.zeros(1, 5, 5, dtype=torch.int64)
+    valid[0, 0, 0] = -1
+    cover = torch.ones(1, 5, 5)
+    cover[0, 4, 4] = MIN_COVER / 2
+    logits = torch.zeros(1, 25, 5, 5)  # a box filter
+    total = parent_integral(p, cover, valid, logits, 5)
+    inner = total[0, :, 1:4, 1:4]
+    torch.testing.assert_close(inner, torch.ones_like(inner))
+    # The pixel itself always counts, even where it lies almost below: its own p / C.
+    assert float(total[0, 0, 4, 4]) > 1.0
+    # Two tiles side by side (another parent, another scale): neither mixes the other's.
+    p2 = torch.ones(1, 3, 4, 6)
+    p2[..., 3:] = 100.0
+    ids = torch.zeros(1, 4, 6, dtype=torch.int64)
+    ids[..., 3:] = 1
+    both = parent_integral(p2, torch.ones(1, 4, 6), ids, torch.zeros(1, 25, 4, 6), 5)
+    torch.testing.assert_close(both, p2)
+
+
+def test_uncovered_children_get_nothing_and_the_rest_keep_the_energy():
+    rng = np.random.default_rng(2)
+    means = rng.exponential(1.0, (1, 16, 3, 3, 3))
+    cover = torch.ones(1, 16, 3, 3)
+    cover[:, :4] = 0.0
+    means[:, :4] = 0.0  # no sample lands below the surface
+    logits = torch.as_tensor(rng.normal(size=(1, 16, 3, 3, 3)), dtype=torch.float32)
+    centre = torch.full((1, 9, 3, 3), -1e9)
+    centre[:, 4] = 0.0  # the pixel's own samples only
+    out = conserve(logits, _encoded(means), centre, cover, None, 3)
+    assert (out[:, :4] == 0).all()
+    torch.testing.assert_close(out.mean(1), torch.as_tensor(means, dtype=torch.float32).mean(1),
+                               rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("brightness", [1e3, 1e4])
+def test_a_small_bright_lobe_keeps_its_energy_over_many_draws(brightness):
+    # Every pixel sees the same field: background 1 and, inside child 5, a lobe on 1/64 of the
+    # child 1e3-1e4 times brighter. One sample a child finds it once in 64 draws. An untrained
+    # conserving network (random weights) keeps the field's energy in the mean over draws,
+    # however it shapes each draw.
+    torch.manual_seed(3)
+    net = make_r_network(CFG, "image-direction", 6, 5)
+    for prm in net.parameters():
+        prm.data.normal_(0, 0.3)
+    rng = np.random.default_rng(4)
+    h = w = 6
+    true = np.ones(16)
+    true[5] += (brightness - 1.0) / 64  # the child's mean with its lobe
+    g = torch.randn(1, 6, h, w).expand(64, -1, -1, -1)
+    wrap = torch.ones(64, dtype=torch.bool)
+    total, draws = 0.0, 0
+    with torch.no_grad():
+        for _ in range(40):
+            hit = rng.random((64, 16, h, w)) < 1 / 64
+            sample = np.where(hit & (np.arange(16) == 5)[None, :, None, None], brightness, 1.0)
+            means = np.repeat(sample[:, :, None], 3, 2)
+            out = net(g, _encoded(means), wrap, None, None)
+            total += float(out.sum(1).mean())
+            draws += 1
+    kept = total / draws / true.sum()
+    assert kept == pytest.approx(1.0, abs=0.1), kept
