@@ -80,7 +80,9 @@ networks:
     direction_kernels: 32
     direction_kernel_size: 3
     learning_rate: 1.0e-4
-    output: conserving      # shape x integral: energy kept by construction (networks.conserve)
+    output: conserving      # shape x integral: energy kept by construction (networks.conserve);
+    # its pilot (cpu-pilot.yaml) lost to black and to the old network: pilot output: direct
+    # with field-l2 before this full run (docs/train_r.md)
     integral_kernel: 7
     integral_layers: 3
     integral_kernels: 32
