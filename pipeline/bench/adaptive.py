@@ -47,7 +47,7 @@ def bench_adaptive(checkpoint: str | Path, scene: str | Path, out: str | Path, *
     from pipeline.adaptive.algorithm2 import QModel
     from pipeline.adaptive.reconstruct import RModel
     from pipeline.adaptive.state import Limits
-    from pipeline.bench.reconstruct import _manifest
+    from pipeline.bench.reconstruct import run_manifest
     from pipeline.groundtruth.stage import GroundtruthStage
     from pipeline.networks.inputs import Normalization
     from pipeline.networks.qnet import load_q
@@ -72,7 +72,7 @@ def bench_adaptive(checkpoint: str | Path, scene: str | Path, out: str | Path, *
     elif weights != "final":
         raise InputError(f"--weights {weights!r}: expected final or pretrained")
     rmodel = RModel.load(_r_checkpoint(checkpoint, qmeta["r_network"]), device)
-    manifest = _manifest(checkpoint, scene, width, crops)
+    manifest = run_manifest(checkpoint, scene, width, crops)
     for stage in (ScenegenStage(), GroundtruthStage()):
         rep = run_stage(stage, manifest, out, SerialExecutor(), progress=False)
         if rep.failed:

@@ -53,8 +53,11 @@ def _weights_and_manifest(checkpoint: Path) -> tuple[Path, Path]:
                      "folder or a shipped checkpoint folder)")
 
 
-def _manifest(resolved: Path, scene: Path, width: int, crops: int, depths: list[int],
-              gt_samples_per_cell: int | None = None) -> Any:
+def scene_manifest(resolved: Path, scene: Path, width: int, crops: int,
+                   groundtruth: dict[str, Any] | None = None) -> Any:
+    """The manifest of ``resolved`` (a run's resolved manifest) for one scene file: its
+    dataset settings, the scene alone with no randomization, a square film of ``width``,
+    ``crops`` crops, no splits, and ``groundtruth``'s settings over the run's."""
     import yaml
 
     from pipeline.manifest import parse_manifest
@@ -65,17 +68,31 @@ def _manifest(resolved: Path, scene: Path, width: int, crops: int, depths: list[
     sg.update({"image_width": width, "image_height": width,
                "scenes": [{"base": str(scene.resolve()), "name": "scene", "variants": 1,
                            "randomize": NO_RANDOMIZE, "allow_missing_textures": True}]})
-    gt = doc["groundtruth"]
-    gt.update({"crops_per_variant": crops, "samples_per_block": SPB,
-               "block_depths": list(range(1, max(depths) + 1)),
-               "second_gt": ["train", "validation", "test"],
-               "splits": {"train": [], "validation": [], "test": []}})
-    if gt_samples_per_cell is not None:
-        gt["gt_samples_per_cell"] = gt_samples_per_cell
-    for stage in ("train_r", "train_q", "eval"):
-        doc.pop(stage, None)
+    doc["groundtruth"].update({"crops_per_variant": crops,
+                               "splits": {"train": [], "validation": [], "test": []},
+                               **(groundtruth or {})})
     doc["eval"] = {"scenes": []}
     return parse_manifest(doc, str(resolved))
+
+
+def run_manifest(checkpoint: Path, scene: Path, width: int, crops: int) -> Any:
+    """``scene_manifest`` under the settings of the run that a task folder ``checkpoint``
+    belongs to (``bench adaptive``)."""
+    resolved = checkpoint.parent.parent / RESOLVED
+    if not resolved.is_file():
+        raise InputError(f"{checkpoint}: not a task folder of a run (no {RESOLVED} two "
+                         "folders up)")
+    return scene_manifest(resolved, scene, width, crops)
+
+
+def _manifest(resolved: Path, scene: Path, width: int, crops: int, depths: list[int],
+              gt_samples_per_cell: int | None = None) -> Any:
+    gt: dict[str, Any] = {"samples_per_block": SPB,
+                          "block_depths": list(range(1, max(depths) + 1)),
+                          "second_gt": ["train", "validation", "test"]}
+    if gt_samples_per_cell is not None:
+        gt["gt_samples_per_cell"] = gt_samples_per_cell
+    return scene_manifest(resolved, scene, width, crops, gt)
 
 
 def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path, *,
