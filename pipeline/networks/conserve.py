@@ -35,6 +35,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from pipeline.directions.blocks import CHILDREN
+from pipeline.networks.inputs import GRADIENTS
 from pipeline.networks.layers import image_stack
 
 MIN_COVER = 0.05
@@ -43,14 +44,12 @@ MIN_COVER = 0.05
 PRIOR = 0.1
 """The share of the parent's mean added to every child's sample mean in the shape's prior."""
 TINY = 1e-30
-GRADIENT_CHANNELS = (24, 25)
-"""The radiance gradients among the G channels (``networks.inputs.GRADIENTS``): made from the
-samples, so the kernel does not see them."""
 
 
 def geometric_channels(g_channels: int) -> list[int]:
-    """The G channels the kernel's weights may depend on: all but the radiance gradients."""
-    return [c for c in range(g_channels) if c not in GRADIENT_CHANNELS]
+    """The G channels the kernel's weights may depend on: all but the radiance gradients
+    (``networks.inputs.GRADIENTS``), which are made from the samples."""
+    return [c for c in range(g_channels) if not GRADIENTS.start <= c < GRADIENTS.stop]
 
 
 class IntegralKernel(nn.Module):
@@ -96,7 +95,8 @@ def parent_integral(p: torch.Tensor, cover: torch.Tensor, tiles: torch.Tensor,
     pad = size // 2
     ids = tile_ids(tiles, (b, h, w), p.device)
     ok = (ids >= 0) & (cover >= MIN_COVER)
-    ratio = torch.where(ok[:, None], p / cover.clamp(min=MIN_COVER)[:, None], 0.0)
+    own = p / cover.clamp(min=MIN_COVER)[:, None]
+    ratio = torch.where(ok[:, None], own, 0.0)
     pu = F.unfold(ratio, size, padding=pad).view(b, c, size * size, h, w)
     # Neighbours' ids + 1 (0: outside the crop, or not usable), compared with the pixel's own.
     code = torch.where(ok, ids + 1, 0).to(p.dtype)[:, None]
@@ -105,7 +105,6 @@ def parent_integral(p: torch.Tensor, cover: torch.Tensor, tiles: torch.Tensor,
     centre = size * size // 2
     vu[:, centre] = True
     wts = torch.softmax(logits.masked_fill(~vu, float("-inf")), 1)  # (B, K^2, H, W)
-    own = p / cover.clamp(min=MIN_COVER)[:, None]
     # The pixel's own term is its own p / C even where C is below MIN_COVER (it is then the
     # only term it trusts less than its neighbours', not a division by zero).
     mixed = (wts[:, None] * pu).sum(2) + wts[:, None, centre] * (own - pu[:, :, centre])

@@ -53,6 +53,8 @@ from __future__ import annotations
 
 import torch
 
+from pipeline.imaging import LUMINANCE
+
 REL_EPS = 0.01
 """In the tile's normalized units for ``rel_l2``; times the pixel's level squared for
 ``level_l2`` (as the evaluation floors)."""
@@ -124,8 +126,6 @@ def own_level(prediction: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """(B, H, W) each pixel's level from the detached prediction: the luminance of its parent
     integral, floored at ``LEVEL_FRACTION`` of the mean over the example's masked pixels and at
     ``LEVEL_MIN``."""
-    from pipeline.imaging import LUMINANCE
-
     lum = torch.as_tensor(LUMINANCE, dtype=prediction.dtype, device=prediction.device)
     e = torch.einsum("bjchw,c->bhw", prediction.detach().clamp(min=0), lum) / prediction.shape[1]
     m = mask.to(e.dtype)

@@ -26,7 +26,7 @@ from pipeline.runner.checkpoint import load_checkpoint, save_checkpoint
 from pipeline.train_r.augment import augment
 from pipeline.train_r.examples import select_inputs
 from pipeline.train_r.loss import LOSSES, spb_weights
-from pipeline.train_r.train import ExampleStore, to_tensors
+from pipeline.train_r.train import ExampleStore, loss_options, to_tensors
 
 
 def train_blend(net: torch.nn.Module, norm: Normalization, files: list[Path],
@@ -62,7 +62,8 @@ def train_blend(net: torch.nn.Module, norm: Normalization, files: list[Path],
             v = net(norm.apply(g), r, x["wrap"], x["coverage"], x["tiles"]).clamp(min=0)
         weight = (spb_weights(x["spb"], cfg.spb_weight_exponent)
                   if cfg.spb_weight_exponent else None)
-        loss = loss_fn(head(v, x["r"]), x["target"], x["mask"], x["reference"], weight)
+        loss = loss_fn(head(v, x["r"]), x["target"], x["mask"], x["reference"], weight,
+                       **loss_options(cfg))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

@@ -39,13 +39,13 @@ def bench_ratios(preds, files: list[Path]) -> dict:
     child values): (the worst over rows, {"spb/depth": network/raw block error}), by the
     noise-corrected block error of ``train_r.evaluate``."""
     sc = Scores()
-    names: list[str] = []
+    names: dict[str, None] = {}  # in first-seen order
     for f in files:
         ex = CropExamples.load(f)
         sc.add_baselines(ex)
         for name, pred in preds(ex).items():
             sc.add(name, pred, ex)
-            names += [] if name in names else [name]
+            names[name] = None
     return {name: (worst_ratio(sc, name),
                    {f"{s}/d{d}": sc.block(name, s, d) / sc.block("raw", s, d)
                     for s, d in sc.keys()}) for name in names}
