@@ -79,8 +79,9 @@ networks:
     direction_kernels: 32
     direction_kernel_size: 3
     learning_rate: 1.0e-4
-    output: conserving      # shape x integral: energy kept by construction (networks.conserve)
-    integral_kernel: 7
+    output: conserving      # a geometry-only filter of the samples, reshaped: energy kept by
+    # construction (networks.conserve)
+    integral_kernel: 9       # the filter's window (pixels)
     integral_layers: 3
     integral_kernels: 32
 
@@ -98,7 +99,7 @@ train_r:
   inputs: [paper]           # the network the learned methods use
   steps: 8000
   batch_size: 8
-  loss: field-l2            # weights from the prediction alone: the minimiser is the mean
+  loss: score-l2            # the evaluation's block error over the GT level (loss.py)
   parent_weight: 1.0        # the integral's own error beside the children's (loss.py)
   clip_grad_norm: null      # a clip that acts cuts exactly the bright targets
   dark_stripes: 0.0         # the kernel sees geometry only: a radiance-only stripe teaches it

@@ -61,7 +61,7 @@ train_r:                    # every network of Fig. 7 on both input sets, tiny, 
   inputs: [paper, extended]
   steps: 400
   batch_size: 4
-  loss: field-l2            # as the cpu run trains
+  loss: score-l2            # as the cpu run trains
   spb_weight_exponent: 1.0  # as the cpu run (no validation split here: no prior)
   checkpoint_every: 100
   log_every: 20

@@ -383,10 +383,11 @@ class RNetworkConfig(Section):
         "(networks.conserve: energy kept by construction); direct: the 16 values as they come "
         "out (the checkpoints before it).")
     integral_kernel: int = Field(7, ge=1, le=15, description="Side of the pixel window whose "
-                                 "parent sample means the conserving output's kernel weighs "
-                                 "(odd).")
-    integral_layers: int = Field(3, ge=1, description="Image convs (5 x 5) of the kernel's "
-                                 "weights, over the geometric channels.")
+                                 "sample means the conserving output's cross-bilateral kernel "
+                                 "weighs (odd).")
+    integral_layers: int = Field(3, ge=0, description="Image convs (3 x 3) of the kernel's "
+                                 "per-pixel bandwidths, over the geometric channels (0: one "
+                                 "learned bandwidth per channel for every pixel).")
     integral_kernels: int = Field(32, ge=1, description="Kernels per layer of those convs.")
 
     @field_validator("integral_kernel")
@@ -524,8 +525,10 @@ class TrainRConfig(Section):
         "(section 4.1's 26 G channels and 4 per child) and/or extended (adds the tile-frame "
         "normal and position per pixel and the sample count per child). One task per network "
         "and input set.")
-    loss: Literal["field-l2", "rel-l2", "level-l2", "l2", "log-l2"] = Field(
-        "field-l2", description="field-l2: each child's squared error and the parent "
+    loss: Literal["score-l2", "field-l2", "rel-l2", "level-l2", "l2", "log-l2"] = Field(
+        "score-l2", description="score-l2: each child's squared error and the parent "
+        "integral's over the pixel's squared GT level, the evaluation's block error itself "
+        "(train_r.loss); field-l2: the same errors "
         "integral's, over the detached prediction times the pixel's level from its own "
         "(detached) integral, never from the target, so the minimiser is the conditional "
         "mean (train_r.loss); rel-l2: squared error over the detached prediction squared "
@@ -538,7 +541,7 @@ class TrainRConfig(Section):
                                          "to this before each Adam step (None: no clipping). "
                                          "A clip that acts cuts exactly the rare bright "
                                          "targets and biases the field dark.")
-    parent_weight: float = Field(1.0, ge=0.0, description="field-l2: the weight of the "
+    parent_weight: float = Field(1.0, ge=0.0, description="score-l2, field-l2: the weight of the "
                                  "parent integral's term (the image-space error, Fig. 7's "
                                  "solid lines) beside the mean of the children's.")
     augment: bool = Field(True, description="Random image flips (gradient signs follow) and "
@@ -575,6 +578,10 @@ class TrainRConfig(Section):
                                 "child.")
     checkpoint_every: int = Field(200, ge=1, description="Steps between checkpoints in the "
                                   "task's work folder (a kill resumes from the last).")
+    keep_best: bool = Field(True, description="Keep the weights of the checkpoint whose "
+                            "validation loss was lowest, not the last step's (training on "
+                            "noisy targets at batch 8 swings between checkpoints). Without a "
+                            "validation split the last step's are kept.")
     log_every: int = Field(20, ge=1, description="Steps between TensorBoard scalars.")
     cached_crops: int = Field(64, ge=1, description="Prepared crops held in memory while "
                               "training (the rest are read from disk as batches need them).")

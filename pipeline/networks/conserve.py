@@ -1,28 +1,40 @@
-"""The R-network's energy-conserving output: a shape over the children times a parent integral.
+"""The R-network's energy-conserving output: a filter of the neighbours' samples, reshaped.
 
 A network that outputs the 16 child values directly can lose energy in ways no loss sees at a
-glance: it can trust a dark sample and doubt a bright one. The conserving output splits each
-parent's reconstruction (per pixel ``i``, channel ``c``) in two:
+glance: it can trust a dark sample and doubt a bright one. The conserving output builds each
+pixel's field (pixel ``i``, channel ``c``) from the sample means of the pixels ``k`` in a
+``K x K`` window around it, with weights ``w_ik`` that come from the **geometric channels only**
+(normals, positions, depths, their variances and gradients: traced with their own seed,
+independent of the samples), never from the radiance:
 
-- **the integral** ``P_i``: a convex combination of the parent sample means ``p_k`` (the mean
-  of the 16 children's sample means, each an unbiased estimate of the parent's covered mean)
-  of the pixels ``k`` in a ``K x K`` window around ``i``, each over its parent's covered
-  fraction ``C_k`` and back at the pixel's own ``C_i``::
+- **the weights**: a cross-bilateral kernel (Kalantari et al. 2015's filter, its bandwidths
+  learned per pixel)::
 
-      P_i = C_i * sum_k w_ik p_k / C_k,    w_i = softmax over the valid k of the kernel logits
+      w_ik = softmax_k( -sum_f a_if (g_if - g_kf)^2  -  b_i |k - i|^2 / (K // 2)^2 )
 
-  The kernel's logits come from the **geometric channels only** (normals, positions, depths,
-  their variances and gradients: traced with their own seed, independent of the samples), never
-  from the radiance. So ``E[P_i] = sum_k w_ik E[p_k] / C_k * C_i``: the same expected energy as
-  the pixel's own samples wherever its neighbours see its field, for any weights, trained or
-  not. Only pixels of the same tile mix (a tile's pixels share its hierarchy, so the same
-  parent, and its scale); pixels outside the crop, pixels that hold no parent and neighbours
-  whose parent is less than ``MIN_COVER`` above their surface have no weight; the pixel itself
-  always has.
-- **the shape**: ``s_ij = c_ij exp(l_ij + log(m_ij + PRIOR * p_i)) / sum_j (...)`` over the
-  children ``j``, with ``l_ij`` the network's output, ``m_ij`` the child's own sample mean (the
-  shape starts at the samples' own, smoothed) and ``c_ij`` the child's covered fraction (no
-  energy goes below the surface).
+  over the valid ``k``: only pixels of the same tile mix (a tile's pixels share its hierarchy,
+  so the same parent, and its scale); pixels outside the crop, pixels that hold no parent and
+  neighbours whose parent is less than ``MIN_COVER`` above their surface have no weight; the
+  pixel itself always has. ``a_if, b_i >= 0`` are a small CNN's outputs through a softplus,
+  started at one global bandwidth per channel: a kernel that cannot die into one fixed blur,
+  since the bandwidths' gradients never vanish together. The CNN reads the same channels and
+  the mean number of samples a child holds (``counts``: the sampling plan, not the samples'
+  values), so the filter can be wide at 1 sample a block and narrow at 16.
+- **the integral** ``P_i``: the weighted parent sample means ``p_k`` (the mean of the 16
+  children's sample means, each an unbiased estimate of the parent's covered mean), each over
+  its parent's covered fraction ``C_k`` and back at the pixel's own ``C_i``::
+
+      P_i = C_i * sum_k w_ik p_k / C_k
+
+  so ``E[P_i] = sum_k w_ik E[p_k] / C_k * C_i``: the pixel's own expected energy wherever its
+  neighbours see its field, for any weights, trained or not.
+- **the shape**: the same filter of the children's sample means, ``mt_ij = sum_k w_ik m_kj``,
+  times the network's correction ``exp(l_ij)`` and the child's covered fraction ``c_ij`` (no
+  energy below the surface)::
+
+      s_ij = c_ij exp(l_ij) (mt_ij + PRIOR mean_j mt_ij) / sum_j (...)
+
+  The network's last layer starts at 0, so the untrained field is the filter itself.
 
 The covered child values are ``16 P_i s_ij``: their mean over the children is ``P_i``, whatever
 the network says. The output is in the inputs' tile units, like the direct one.
@@ -42,7 +54,11 @@ MIN_COVER = 0.05
 """A neighbour whose parent lies less than this far above its surface gives no weight (its
 ``p_k / C_k`` would divide noise by almost nothing)."""
 PRIOR = 0.1
-"""The share of the parent's mean added to every child's sample mean in the shape's prior."""
+"""The share of the filtered parent mean added to every filtered child mean in the shape."""
+FEATURE_BANDWIDTH = 1.0
+"""The starting ``a_f``: one standard deviation of a channel between two pixels costs a logit."""
+SPATIAL_BANDWIDTH = 1.0
+"""The starting ``b``: the window's corner costs two logits against its centre."""
 TINY = 1e-30
 
 
@@ -52,26 +68,58 @@ def geometric_channels(g_channels: int) -> list[int]:
     return [c for c in range(g_channels) if not GRADIENTS.start <= c < GRADIENTS.stop]
 
 
+def _inverse_softplus(y: float) -> float:
+    return float(torch.log(torch.expm1(torch.tensor(y))))
+
+
 class IntegralKernel(nn.Module):
-    """Kernel logits (B, K^2, H, W) from the geometric channels of ``g`` (module docstring)."""
+    """Kernel logits (B, K^2, H, W) from the geometric channels of ``g``: the cross-bilateral
+    weights of the module docstring, before the validity mask."""
 
     def __init__(self, g_channels: int, size: int, layers: int, kernels: int) -> None:
         super().__init__()
+        if size % 2 != 1:
+            raise ValueError(f"the integral kernel's size must be odd, got {size}")
         self.size = size
         self.channels = geometric_channels(g_channels)
-        c_in = max(len(self.channels), 1)
-        self.stack = image_stack(c_in, layers, kernels, 5)
-        self.out = nn.Conv2d(kernels, size * size, 1)
+        c = len(self.channels)
+        self.stack = image_stack(c + 1, layers, kernels, 3) if layers else None
+        self.out = nn.Conv2d(kernels if layers else c + 1, c + 1, 1)
+        start = [_inverse_softplus(FEATURE_BANDWIDTH)] * c + [_inverse_softplus(SPATIAL_BANDWIDTH)]
+        self.log_bandwidth = nn.Parameter(torch.tensor(start))
+        r = size // 2
+        dy, dx = torch.meshgrid(torch.arange(-r, r + 1), torch.arange(-r, r + 1), indexing="ij")
+        spatial = (dx ** 2 + dy ** 2).flatten().float() / max(r, 1) ** 2
+        self.register_buffer("spatial", spatial, persistent=False)
 
-    def forward(self, g: torch.Tensor) -> torch.Tensor:
-        x = g[:, self.channels] if self.channels else torch.zeros_like(g[:, :1])
-        return self.out(self.stack(x))
-
-    def start_centred(self, weight: float = 2.0) -> None:
-        """Start with a kernel that favours the pixel itself (after ``xavier_init``)."""
+    def start(self) -> None:
+        """The per-pixel part at 0 (after ``xavier_init``): every pixel starts at the global
+        bandwidths."""
         with torch.no_grad():
+            self.out.weight.zero_()
             self.out.bias.zero_()
-            self.out.bias[self.size * self.size // 2] = weight
+
+    def bandwidths(self, g: torch.Tensor, counts: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, F + 1, H, W) the per-pixel ``a_if`` and, last, ``b_i``, from the geometric
+        channels and the samples each child holds (``counts``, module docstring)."""
+        n = (torch.zeros_like(g[:, :1]) if counts is None
+             else torch.log1p(CHILDREN * counts.to(g)[:, None]))
+        x = torch.cat([g[:, self.channels], n], 1)
+        h = self.stack(x) if self.stack is not None else x
+        return F.softplus(self.out(h) + self.log_bandwidth[None, :, None, None])
+
+    def forward(self, g: torch.Tensor, counts: torch.Tensor | None = None) -> torch.Tensor:
+        b, _, h, w = g.shape
+        k2 = self.size * self.size
+        band = self.bandwidths(g, counts)
+        logits = -band[:, -1:] * self.spatial.to(g)[None, :, None, None]  # (B, K^2, H, W)
+        if self.channels:
+            x = g[:, self.channels]
+            xu = F.unfold(x, self.size, padding=self.size // 2).view(b, len(self.channels), k2,
+                                                                     h, w)
+            d2 = (xu - x[:, :, None]) ** 2
+            logits = logits - torch.einsum("bfkhw,bfhw->bkhw", d2, band[:, :-1])
+        return logits
 
 
 def tile_ids(tiles: torch.Tensor | None, shape: tuple[int, int, int],
@@ -86,29 +134,44 @@ def tile_ids(tiles: torch.Tensor | None, shape: tuple[int, int, int],
     return t.to(torch.int64)
 
 
-def parent_integral(p: torch.Tensor, cover: torch.Tensor, tiles: torch.Tensor,
+def kernel_weights(logits: torch.Tensor, cover: torch.Tensor, tiles: torch.Tensor | None,
+                   size: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The normalized weights (B, K^2, H, W) over each pixel's valid neighbours from the kernel
+    ``logits`` (B, K^2, H, W), the parents' covered fractions ``cover`` (B, H, W) and the
+    pixels' ``tiles`` (``tile_ids``); and which pixels may lend (B, H, W) bool."""
+    b, _, h, w = logits.shape
+    pad = size // 2
+    ids = tile_ids(tiles, (b, h, w), logits.device)
+    ok = (ids >= 0) & (cover >= MIN_COVER)
+    # Neighbours' ids + 1 (0: outside the crop, or not usable), compared with the pixel's own.
+    code = torch.where(ok, ids + 1, 0).to(logits.dtype)[:, None]
+    nb = F.unfold(code, size, padding=pad).view(b, size * size, h, w)
+    vu = (nb > 0) & (nb == (ids + 1).to(logits.dtype)[:, None])
+    vu[:, size * size // 2] = True
+    return torch.softmax(logits.masked_fill(~vu, float("-inf")), 1), ok
+
+
+def mix(values: torch.Tensor, own: torch.Tensor, wts: torch.Tensor, ok: torch.Tensor,
+        size: int) -> torch.Tensor:
+    """(B, C, H, W) ``sum_k w_ik v_k`` of the lenders' ``values`` (B, C, H, W), with the pixel's
+    own term from ``own`` (B, C, H, W) whether it may lend or not."""
+    b, c, h, w = values.shape
+    v = torch.where(ok[:, None], values, 0.0)
+    vu = F.unfold(v, size, padding=size // 2).view(b, c, size * size, h, w)
+    centre = size * size // 2
+    return (wts[:, None] * vu).sum(2) + wts[:, None, centre] * (own - vu[:, :, centre])
+
+
+def parent_integral(p: torch.Tensor, cover: torch.Tensor, tiles: torch.Tensor | None,
                     logits: torch.Tensor, size: int) -> torch.Tensor:
     """(B, 3, H, W) ``P_i`` of the module docstring from the parent sample means ``p``
     (B, 3, H, W), the parents' covered fractions ``cover`` (B, H, W), the pixels' tiles
     ``tiles`` (B, H, W; ``tile_ids``) and the kernel ``logits`` (B, K^2, H, W)."""
-    b, c, h, w = p.shape
-    pad = size // 2
-    ids = tile_ids(tiles, (b, h, w), p.device)
-    ok = (ids >= 0) & (cover >= MIN_COVER)
-    own = p / cover.clamp(min=MIN_COVER)[:, None]
-    ratio = torch.where(ok[:, None], own, 0.0)
-    pu = F.unfold(ratio, size, padding=pad).view(b, c, size * size, h, w)
-    # Neighbours' ids + 1 (0: outside the crop, or not usable), compared with the pixel's own.
-    code = torch.where(ok, ids + 1, 0).to(p.dtype)[:, None]
-    nb = F.unfold(code, size, padding=pad).view(b, size * size, h, w)
-    vu = (nb > 0) & (nb == (ids + 1).to(p.dtype)[:, None])
-    centre = size * size // 2
-    vu[:, centre] = True
-    wts = torch.softmax(logits.masked_fill(~vu, float("-inf")), 1)  # (B, K^2, H, W)
+    wts, ok = kernel_weights(logits, cover, tiles, size)
     # The pixel's own term is its own p / C even where C is below MIN_COVER (it is then the
     # only term it trusts less than its neighbours', not a division by zero).
-    mixed = (wts[:, None] * pu).sum(2) + wts[:, None, centre] * (own - pu[:, :, centre])
-    return mixed * cover[:, None]
+    own = p / cover.clamp(min=MIN_COVER)[:, None]
+    return mix(own, own, wts, ok, size) * cover[:, None]
 
 
 def conserve(logits: torch.Tensor, r: torch.Tensor, kernel_logits: torch.Tensor,
@@ -124,8 +187,12 @@ def conserve(logits: torch.Tensor, r: torch.Tensor, kernel_logits: torch.Tensor,
            if coverage is None else coverage.to(logits.dtype))
     p = m.mean(1)  # (B, 3, H, W): each child mean already counts its uncovered part as 0
     big_c = cov.mean(1)  # (B, H, W)
-    total = parent_integral(p, big_c, tiles, kernel_logits, size)  # (B, 3, H, W)
-    lg = logits + torch.log(m + PRIOR * p[:, None] + TINY)
+    wts, ok = kernel_weights(kernel_logits, big_c, tiles, size)
+    own = p / big_c.clamp(min=MIN_COVER)[:, None]
+    total = mix(own, own, wts, ok, size) * big_c[:, None]  # (B, 3, H, W)
+    flat = m.flatten(1, 2)
+    mt = mix(flat, flat, wts, ok, size).view_as(m)  # the filtered children
+    lg = logits + torch.log(mt + PRIOR * mt.mean(1, keepdim=True) + TINY)
     lg = lg - lg.amax(1, keepdim=True)
     e = cov[:, :, None] * torch.exp(lg)
     shape = e / e.sum(1, keepdim=True).clamp(min=TINY)

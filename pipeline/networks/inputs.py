@@ -200,7 +200,8 @@ class RadianceReconstructor(nn.Module):
         g = torch.cat([g[:, :GRADIENTS.start], gradient_channels(g[:, GRADIENTS], s),
                        g[:, GRADIENTS.stop:]], 1)
         g, r = select_inputs(g, self.encoded(stats, s), self.inputs)
-        out = self.net(self.norm.apply(g), r.contiguous(), wrap, coverage, tiles)
+        out = self.net(self.norm.apply(g), r.contiguous(), wrap, coverage, tiles,
+                       stats[:, :, 4].mean(1))
         return out.clamp(min=0) * s[:, None, None]
 
     def refine(self, values: torch.Tensor, stats: torch.Tensor,

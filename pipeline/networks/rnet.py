@@ -3,7 +3,7 @@
 Every kind maps one parent's 16 children, for every pixel of a batch of image-space maps, to the
 16 children's RGB values:
 
-    forward(g, r, wrap, coverage=None, tiles=None) -> (B, 16, 3, H, W)
+    forward(g, r, wrap, coverage=None, tiles=None, counts=None) -> (B, 16, 3, H, W)
 
 - ``g`` (B, g_channels, H, W): per-pixel geometric features (26 in the paper);
 - ``r`` (B, 16, r_channels, H, W): per-pixel features of child slot s = 4 a + b (the child at
@@ -15,13 +15,16 @@ Every kind maps one parent's 16 children, for every pixel of a batch of image-sp
 - ``coverage`` (B, 16, H, W): each child's fraction above the pixel's own surface
   (``networks.coverage``); the output is the covered values (None: uncovered, times 1);
 - ``tiles`` (B, H, W): each pixel's tile, -1 where it holds no parent (or bool: True where it
-  holds it, all of one tile; None: all of one tile). Only the conserving output reads it.
+  holds it, all of one tile; None: all of one tile). Only the conserving output reads it;
+- ``counts`` (B, H, W): the mean number of samples a child of the pixel's parent holds (spb / 16;
+  None: 0). Only the conserving output's kernel reads it: every caller that has the sample
+  buffer passes it, as training did.
 
 The output is in whatever units the inputs are in. With ``cfg.output == "conserving"`` (the
-default) the kind's own output is the shape over the children and a kernel over the
-neighbours' sample means gives the parent's integral (``networks.conserve``: energy kept by
-construction); with ``"direct"`` it is the 16 values themselves, linear (no activation), times
-the coverage. Kinds:
+default) a cross-bilateral kernel from the geometry filters the neighbours' sample means into
+the parent's integral and the children's shape, and the kind's own output corrects that shape
+(``networks.conserve``: energy kept by construction); with ``"direct"`` it is the 16 values
+themselves, linear (no activation), times the coverage. Kinds:
 
 - ``image-direction`` (Fig. 5, the paper's R-network): image convs over [g, r_1..r_16], a 1 x 1
   projection to 16 x block_features, rearranged into a (block_features, 4, 4) grid per pixel, then
@@ -92,16 +95,22 @@ class RNetwork(nn.Module):
                              f"{tuple(wrap.shape)}")
 
     def forward(self, g: torch.Tensor, r: torch.Tensor, wrap: torch.Tensor,
-                coverage: torch.Tensor | None = None, tiles: torch.Tensor | None = None
-                ) -> torch.Tensor:
+                coverage: torch.Tensor | None = None, tiles: torch.Tensor | None = None,
+                counts: torch.Tensor | None = None) -> torch.Tensor:
         self._check(g, r, wrap)
         out = self._forward(g, r, wrap.to(device=g.device, dtype=torch.bool))
         if self.kernel is not None:
-            return conserve(out, r, self.kernel(g), coverage, tiles, self.cfg.integral_kernel)
+            return conserve(out, r, self.kernel(g, counts), coverage, tiles,
+                            self.cfg.integral_kernel)
         return out if coverage is None else out * coverage[:, :, None].to(out)
 
     def _forward(self, g: torch.Tensor, r: torch.Tensor, wrap: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
+
+    @property
+    def head(self) -> nn.Conv2d:
+        """The last layer, the one whose output is the children's values (or shape logits)."""
+        return self.out if hasattr(self, "out") else self.direction.out
 
 
 def _pixel_wrap(wrap: torch.Tensor, pixels: int) -> torch.Tensor:
@@ -189,5 +198,8 @@ def make_r_network(cfg: RNetworkConfig, kind: str, g_channels: int,
     net = _CLASSES[kind](cfg, g_channels, r_channels)
     xavier_init(net)
     if net.kernel is not None:
-        net.kernel.start_centred()
+        net.kernel.start()
+        with torch.no_grad():  # the shape's correction starts at 0: the untrained field is
+            net.head.weight.zero_()  # the kernel's filter (networks.conserve)
+            net.head.bias.zero_()
     return net

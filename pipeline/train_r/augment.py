@@ -25,7 +25,7 @@ import numpy as np
 # depth, depth_var, depth_grad (x, y), then the radiance gradients (x, y)).
 FLIP_X = [4, 5, 6, 14, 15, 16, 22, 24]
 FLIP_Y = [7, 8, 9, 17, 18, 19, 23, 25]
-MAPS = ("g", "r", "target", "coverage", "mask", "tiles", "reference")
+MAPS = ("g", "r", "target", "coverage", "mask", "tiles", "reference", "counts")
 DARK_LOG10 = (-2.5, -0.5)
 """The range of log10 of a darkening stripe's factor; a brightening one is its inverse."""
 DARK_HALF_WIDTH = (0.5, 2.5)
@@ -59,15 +59,15 @@ def augment(b: dict[str, np.ndarray], rng: np.random.Generator, dark: float = 0.
             ) -> dict[str, np.ndarray]:
     """Flips and an RGB permutation per example, and with probability ``dark`` a dark
     stripe; returns new arrays (``b`` is not changed)."""
-    a = {k: b[k].copy() for k in MAPS}
+    a = {k: b[k].copy() for k in MAPS if k in b}
     g, r, t = a["g"], a["r"], a["target"]
     for e in range(len(g)):
         if rng.random() < 0.5:
-            for k in MAPS:
+            for k in a:
                 a[k][e] = a[k][e][..., ::-1]
             g[e][FLIP_X] *= -1
         if rng.random() < 0.5:
-            for k in MAPS:
+            for k in a:
                 a[k][e] = a[k][e][..., ::-1, :]
             g[e][FLIP_Y] *= -1
         perm = rng.permutation(3)

@@ -79,7 +79,9 @@ def predict(net: torch.nn.Module, norm: Normalization, ex: CropExamples, device:
         t0 = time.perf_counter()
         c = torch.as_tensor(ex.coverage[sl], device=device)
         tiles = torch.as_tensor(ex.tiles[sl].astype(np.int64), device=device)
-        y = net(norm.apply(g), r, w, c, tiles).clamp(min=0)
+        n = torch.as_tensor(np.expm1(ex.r[sl][:, :, 4].astype(np.float32)).mean(1),
+                            device=device)
+        y = net(norm.apply(g), r, w, c, tiles, n).clamp(min=0)
         if device.startswith("cuda"):
             torch.cuda.synchronize()
         t += time.perf_counter() - t0

@@ -42,6 +42,14 @@ level's share of the target biased ``level_l2`` by about ``-r_E^2``). It adds th
 integral's own squared error, ``parent_weight`` times, over the same weight: the image-space
 error of Fig. 7, which a sum of child errors weighs only through their sum.
 
+``score_l2`` is the evaluation's own block error as a loss (``train_r.evaluate``): each child's
+squared error and, ``parent_weight`` times, the parent integral's, over ``E^2`` with ``E`` the
+pixel's GT level floored at ``LEVEL_FRACTION`` of its example's mean level. ``field_l2`` weighs
+by the prediction's own level, which is cheap exactly where a field leaks a bright neighbour
+into a dark pixel: a pixel predicted at 30 times its level costs about 1 there and 900 in the
+score. ``E`` shares a ``16^-d`` part of its samples with a depth-d child's target, the bias of
+``level_l2`` (below 2 %), and the minimiser is otherwise the conditional mean.
+
 **Weighing by samples per block** (``spb_weights``): the raw means' error falls as ``1/spb``,
 so at high spb the network has to be much more exact to beat them, while an unweighted loss
 spends itself on the low-spb examples, whose errors are largest. Each example's terms are
@@ -148,4 +156,23 @@ def field_l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
     return kids + parent_weight * _masked_mean((px - py) ** 2 * wp, mask, weight)
 
 
-LOSSES = {"field-l2": field_l2, "rel-l2": rel_l2, "level-l2": level_l2, "l2": l2, "log-l2": log_l2}
+def score_l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
+             reference: torch.Tensor | None = None, weight: torch.Tensor | None = None,
+             parent_weight: float = 1.0) -> torch.Tensor:
+    """The children's and the parent integral's squared errors over the pixel's squared GT
+    level ``reference`` (B, H, W), floored as the evaluation floors it (module docstring)."""
+    if reference is None:
+        raise ValueError("score-l2 needs the pixels' GT levels (reference)")
+    m = mask.to(reference.dtype)
+    tile = (reference * m).sum((1, 2)) / m.sum((1, 2)).clamp(min=1)
+    e = torch.maximum(reference, LEVEL_FRACTION * tile[:, None, None]).clamp(min=LEVEL_MIN)
+    w = 1.0 / e[:, None, None] ** 2
+    kids = _masked_mean((prediction - target) ** 2 * w, mask, weight)
+    if not parent_weight:
+        return kids
+    px, py = prediction.mean(1, keepdim=True), target.mean(1, keepdim=True)
+    return kids + parent_weight * _masked_mean((px - py) ** 2 * w, mask, weight)
+
+
+LOSSES = {"score-l2": score_l2, "field-l2": field_l2, "rel-l2": rel_l2, "level-l2": level_l2,
+          "l2": l2, "log-l2": log_l2}

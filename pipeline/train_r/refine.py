@@ -59,7 +59,8 @@ def train_blend(net: torch.nn.Module, norm: Normalization, files: list[Path],
         x = to_tensors(b, device)
         g, r = select_inputs(x["g"], x["r"], inputs)
         with torch.no_grad():
-            v = net(norm.apply(g), r, x["wrap"], x["coverage"], x["tiles"]).clamp(min=0)
+            v = net(norm.apply(g), r, x["wrap"], x["coverage"], x["tiles"],
+                    x["counts"]).clamp(min=0)
         weight = (spb_weights(x["spb"], cfg.spb_weight_exponent)
                   if cfg.spb_weight_exponent else None)
         loss = loss_fn(head(v, x["r"]), x["target"], x["mask"], x["reference"], weight,

@@ -154,6 +154,7 @@ class TrainRStage(Stage):
         chosen = head if prior == BLEND else None
         meta = {"kind": kind, "inputs": inputs, "config": rcfg.model_dump(mode="json"),
                 "normalization": norm.to_json(), "steps": result.steps,
+                "best_step": result.best_step,
                 "prior_samples": None if prior == BLEND else prior,
                 "depths": sorted(depths)}
         # save_weights copies the weights to the CPU
@@ -171,7 +172,7 @@ class TrainRStage(Stage):
             "validation_prior_ratios": prior_ratios, "blend_final_loss": blend_loss,
             "rows_without_prior": None if prior is None else sc.rows(column(None)),
             "train_seconds": result.seconds, "final_loss": result.final_loss,
-            "validation_loss": result.validation_loss,
+            "validation_loss": result.validation_loss, "best_step": result.best_step,
             "steps": result.steps, "device": ctx.device,
             "train_crops": len(train_files), "validation_crops": len(val_files),
             "test_crops": len(test_files)})

@@ -10,7 +10,8 @@ Each example's loss can be weighed by its samples per block (``loss.spb_weights`
 manifest's ``spb_weight_exponent``); the validation loss is unweighted.
 
 A checkpoint (``runner.checkpoint``, every ``checkpoint_every`` steps) holds the network, the
-Adam state, the input normalization, the configuration, the torch RNG state and the step.
+Adam state, the input normalization, the configuration, the torch RNG state, the step and, with
+``keep_best``, the weights of the lowest validation loss so far, which the run returns.
 TensorBoard scalars (loss, learning rate, pixels per second) go to ``work/tensorboard``, which
 the task copies into its outputs at the end.
 """
@@ -74,8 +75,15 @@ class ExampleStore:
                          "spb")}
         for k in (*HALF, "reference"):
             out[k] = out[k].astype(np.float32)
+        out["counts"] = child_counts(out["r"])
         out["g"], out["r"] = select_inputs(out["g"], out["r"], inputs)
         return out
+
+
+def child_counts(r: np.ndarray) -> np.ndarray:
+    """(B, H, W) float32 the mean samples a child holds, from extended encoded children
+    (B, 16, 5, H, W; channel 4 ``log1p(count)``)."""
+    return np.expm1(r[:, :, 4].astype(np.float32)).mean(1)
 
 
 def measure_normalization(store: ExampleStore, inputs: str = "extended") -> Normalization:
@@ -101,8 +109,10 @@ def to_tensors(b: dict[str, np.ndarray], device: str) -> dict[str, torch.Tensor]
 
 
 def loss_options(cfg: TrainRConfig) -> dict[str, Any]:
-    """The loss's keyword options from the manifest (``field-l2``'s parent weight)."""
-    return {"parent_weight": cfg.parent_weight} if cfg.loss == "field-l2" else {}
+    """The loss's keyword options from the manifest (the parent weight of ``score-l2`` and
+    ``field-l2``)."""
+    return ({"parent_weight": cfg.parent_weight} if cfg.loss in ("field-l2", "score-l2")
+            else {})
 
 
 @dataclass
@@ -116,7 +126,9 @@ class TrainResult:
     final_loss: float | None
     """The loss of the last step (None: resumed at the last step from a checkpoint without it)."""
     validation_loss: float | None = None
-    """The loss on the validation sample after the last step (None: no validation split)."""
+    """The loss on the validation sample of the weights returned (None: no validation split)."""
+    best_step: int | None = None
+    """The step of the weights returned where ``keep_best`` chose them (None: the last)."""
 
 
 VALIDATION_EXAMPLES = 32
@@ -140,7 +152,7 @@ def covered(net: torch.nn.Module, norm: Normalization, x: dict[str, torch.Tensor
             ) -> torch.Tensor:
     """The network's child values times the children's covered fractions (the GT is 0 below
     the pixel's surface, ``networks.coverage``)."""
-    return net(norm.apply(x["g"]), x["r"], x["wrap"], x["coverage"], x["tiles"])
+    return net(norm.apply(x["g"]), x["r"], x["wrap"], x["coverage"], x["tiles"], x["counts"])
 
 
 @torch.no_grad()
@@ -176,6 +188,7 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
     opt = torch.optim.Adam(net.parameters(), lr=rcfg.learning_rate)
     loss_fn = LOSSES[cfg.loss]
     start, norm, last_loss = 0, None, None
+    best: tuple[float, int, dict[str, torch.Tensor]] | None = None  # (loss, step, weights)
     spent: float | None = 0.0  # training seconds of earlier runs (None: unknown)
     found = load_checkpoint(work)
     if found is not None:
@@ -189,6 +202,8 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
         # checkpoints have none).
         last_loss = float(ck["loss"]) if "loss" in ck else None
         spent = float(ck["seconds"]) if "seconds" in ck else None
+        if ck.get("best") is not None:
+            best = (float(ck["best_loss"]), int(ck["best_step"]), ck["best"])
     if norm is None:
         norm = measure_normalization(store, inputs)
     writer = writer_factory(work / "tensorboard") if writer_factory else None
@@ -228,6 +243,9 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
                 val_loss = validation_loss(net, norm, val, loss_fn, device, loss_options(cfg))
                 if writer is not None:
                     writer.add_scalar("loss/validation", val_loss, done)
+                if cfg.keep_best and (best is None or val_loss < best[0]):
+                    best = (val_loss, done, {k: v.detach().clone()
+                                             for k, v in net.state_dict().items()})
             buf = io.BytesIO()
             torch.save({"net": net.state_dict(), "opt": opt.state_dict(),
                         "torch_rng": torch.get_rng_state(), "loss": last_loss,
@@ -236,7 +254,10 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
                         "norm_mean": torch.as_tensor(norm.mean),
                         "norm_std": torch.as_tensor(norm.std), "kind": kind,
                         "inputs": inputs,
-                        "config": rcfg.model_dump_json(), "train": cfg.model_dump_json()}, buf)
+                        "config": rcfg.model_dump_json(), "train": cfg.model_dump_json(),
+                        "best": None if best is None else best[2],
+                        "best_loss": None if best is None else best[0],
+                        "best_step": None if best is None else best[1]}, buf)
             save_checkpoint(work, done, buf.getvalue())
         if bar is not None:
             bar.update(1)
@@ -244,7 +265,11 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
         bar.close()
     if writer is not None:
         writer.close()
+    seconds = None if spent is None else spent + time.perf_counter() - t0
     if val is not None and val_loss is None:  # resumed at the last step: nothing ran
         val_loss = validation_loss(net, norm, val, loss_fn, device, loss_options(cfg))
-    seconds = None if spent is None else spent + time.perf_counter() - t0
-    return TrainResult(net, norm, cfg.steps, seconds, last_loss, val_loss)
+    best_step = None
+    if cfg.keep_best and best is not None and best[0] < val_loss:
+        net.load_state_dict(best[2])
+        val_loss, best_step = best[0], best[1]
+    return TrainResult(net, norm, cfg.steps, seconds, last_loss, val_loss, best_step)

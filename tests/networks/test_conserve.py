@@ -52,8 +52,13 @@ def test_the_kernel_sees_no_radiance():
     g2[:, 24:26] = torch.randn(1, 2, 5, 5) * 10
     torch.testing.assert_close(net.kernel(g), net.kernel(g2))
     g3 = g.clone()
-    g3[:, 0] += 1.0
+    g3[:, 0, 2, 2] += 1.0  # a bilateral kernel sees differences, so change one pixel
     assert not torch.allclose(net.kernel(g), net.kernel(g3))
+    # The samples' count (the sampling plan, not their values) may set the bandwidths: once
+    # the per-pixel part has learned anything, 1 and 16 samples a block give other kernels.
+    net.kernel.out.weight.data.normal_(0, 0.3)
+    one, many = torch.full((1, 5, 5), 1 / 16), torch.full((1, 5, 5), 1.0)
+    assert not torch.allclose(net.kernel(g, one), net.kernel(g, many))
 
 
 def test_other_tiles_invalid_and_uncovered_neighbours_carry_no_weight():
@@ -77,6 +82,29 @@ def test_other_tiles_invalid_and_uncovered_neighbours_carry_no_weight():
     ids[..., 3:] = 1
     both = parent_integral(p2, torch.ones(1, 4, 6), ids, torch.zeros(1, 25, 4, 6), 5)
     torch.testing.assert_close(both, p2)
+
+
+def test_the_untrained_field_is_the_filter_and_it_does_not_cross_a_geometric_edge():
+    # Two flat regions side by side, their normals' channel 3 standard deviations apart, the
+    # left lit at 1 and the right at 100. The untrained network (its shape correction at 0) is
+    # the kernel's filter of the children's means: the mean of a region inside it, and no
+    # energy from the bright side in the dark one.
+    torch.manual_seed(5)
+    net = make_r_network(CFG, "image-direction", 6, 5)
+    rng = np.random.default_rng(6)
+    h, w = 6, 8
+    g = torch.zeros(1, 6, h, w)
+    g[:, 0, :, 4:] = 3.0
+    level = np.where(np.arange(w) < 4, 1.0, 100.0)[None, None, None, None, :]
+    means = level * rng.exponential(1.0, (1, 16, 1, h, w)).repeat(3, 2)
+    with torch.no_grad():
+        out = net(g, _encoded(means), torch.ones(1, dtype=torch.bool), None, None).numpy()
+    left = out[0, :, :, :, :4].mean(0)  # (3, H, 4) the parent integrals of the dark side
+    assert np.all(left < 3.0), left.max()  # a crossing of even 2 % of the weight would be 3
+    assert np.mean(left) == pytest.approx(float(means[..., :4].mean()), rel=0.15)
+    # The filter smooths: the integrals vary far less than the pixels' own sample means.
+    own = means[0].mean(0)[..., :4]
+    assert np.std(left) < 0.5 * np.std(own)
 
 
 def test_uncovered_children_get_nothing_and_the_rest_keep_the_energy():

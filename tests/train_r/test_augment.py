@@ -14,7 +14,9 @@ def _batch(rng: np.random.Generator, n: int = 6, h: int = 12, w: int = 10) -> di
     r = np.zeros((n, 16, 5, h, w), np.float32)
     r[:, :, :3] = np.log1p(t)
     r[:, :, 3] = np.log1p(t.mean(2) ** 2)
-    return {"g": rng.normal(size=(n, 32, h, w)).astype(np.float32), "r": r, "target": t,
+    r[:, :, 4] = np.log1p(rng.integers(0, 4, (n, 1, h, w)))  # a count map, the same per child
+    return {"counts": np.expm1(r[:, 0, 4]),
+            "g": rng.normal(size=(n, 32, h, w)).astype(np.float32), "r": r, "target": t,
             "coverage": np.ones((n, 16, h, w), np.float32),
             "mask": np.ones((n, h, w), bool), "tiles": np.zeros((n, h, w), np.int16),
             "reference": t.mean((1, 2)),
@@ -30,6 +32,7 @@ def test_flips_permutations_and_dark_stripes_keep_every_map_consistent():
     np.testing.assert_allclose(np.expm1(a["r"][:, :, 3].astype(np.float64)), t.mean(2) ** 2,
                                rtol=1e-3, atol=1e-6)
     np.testing.assert_allclose(a["reference"], t.mean((1, 2)), rtol=1e-4, atol=1e-7)
+    np.testing.assert_allclose(a["counts"], np.expm1(a["r"][:, 0, 4]), rtol=1e-5)  # flipped too
     assert not np.shares_memory(a["target"], b["target"])
     np.testing.assert_array_equal(b["target"], _batch(np.random.default_rng(0))["target"])
 

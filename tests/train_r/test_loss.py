@@ -58,7 +58,7 @@ def _fit(loss_name: str) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("loss", ["field-l2", "rel-l2", "level-l2", "l2"])
+@pytest.mark.parametrize("loss", ["score-l2", "field-l2", "rel-l2", "level-l2", "l2"])
 def test_unbiased_losses_recover_the_clean_field_from_noisy_targets(loss):
     assert _fit(loss) == pytest.approx(1.0, abs=0.06)
 
@@ -94,6 +94,21 @@ def test_the_level_term_charges_an_overestimate_of_a_dark_pixel_in_proportion():
     assert cost[300.0][0] < 1.2 * cost[30.0][0]
     assert cost[300.0][1] > 5.0 * cost[30.0][1]
     assert float(LOSSES["level-l2"](target, target, mask, level)) == 0.0
+
+
+def test_score_l2_charges_a_leak_into_a_dark_pixel_as_the_score_does():
+    # A dark pixel (1 % of its lit neighbour) given its neighbour's field: field-l2 weighs the
+    # error by the prediction's own level and charges about 1; score-l2 charges the squared
+    # relative error, about 1e4, as the evaluation's block error does.
+    target = torch.ones(1, 16, 3, 1, 2)
+    target[..., 0] = 0.01
+    pred = torch.ones(1, 16, 3, 1, 2)
+    mask = torch.tensor([[[True, False]]])
+    level = torch.tensor([[[0.01, 1.0]]])
+    leak = {n: float(LOSSES[n](pred, target, mask, level)) for n in ("field-l2", "score-l2")}
+    assert leak["field-l2"] < 3.0
+    assert leak["score-l2"] > 1e3
+    assert float(LOSSES["score-l2"](target, target, mask, level)) == 0.0
 
 
 def test_the_level_loss_needs_the_levels():
