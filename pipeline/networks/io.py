@@ -21,6 +21,7 @@ from typing import Any
 
 import torch
 
+from pipeline.errors import InputError
 from pipeline.manifest.schema import RNetworkConfig
 from pipeline.networks.blend import BlendHead
 from pipeline.networks.rnet import RNetwork, make_r_network
@@ -103,8 +104,14 @@ def load_weights(path: str | Path,
     # Checkpoints from before the conserving output gave the child values directly.
     cfg = RNetworkConfig(**{"output": "direct", **spec["config"]})
     net = make_r_network(cfg, spec["kind"], int(spec["g_channels"]), int(spec["r_channels"]))
-    net.load_state_dict({k: v for k, v in state.items() if not k.startswith(BLEND_PREFIX)},
-                        strict=True)
+    try:
+        net.load_state_dict({k: v for k, v in state.items() if not k.startswith(BLEND_PREFIX)},
+                            strict=True)
+    except RuntimeError as e:  # torch's message lists every tensor: keep the first one
+        lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+        raise InputError(f"{path}: its weights do not fit the {spec['kind']} network its "
+                         f"metadata describes (an earlier form of the network?): "
+                         f"{lines[1] if len(lines) > 1 else lines[0]}") from None
     return net.to(device).eval(), meta
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pipeline.networks
 
 ALLOWED_PIPELINE = ("pipeline.networks", "pipeline.manifest.schema", "pipeline.directions",
-                    "pipeline.imaging")
+                    "pipeline.imaging", "pipeline.errors")  # errors: the one-line InputError
 ALLOWED_OTHER = {"torch", "numpy", "safetensors", "json", "pathlib", "typing", "collections",
                  "dataclasses", "__future__"}
 

@@ -72,3 +72,20 @@ def test_reserved_key_and_foreign_files(tmp_path):
     save_file({"w": torch.zeros(1)}, str(tmp_path / "foreign"))
     with pytest.raises(ValueError, match="metadata"):
         io.load_weights(tmp_path / "foreign")
+
+
+def test_weights_of_another_form_of_the_network_are_one_clear_error(tmp_path):
+    # A checkpoint whose tensors do not fit what its metadata rebuilds (an earlier form of the
+    # conserving kernel had 49 logits a pixel): one line naming the file and a tensor.
+    from safetensors.torch import load_file, save_file
+
+    from pipeline.errors import InputError
+
+    net = make_r_network(TINY.model_copy(update={"output": "conserving"}), "image", 3, 4)
+    path = tmp_path / "r.weights"
+    io.save_weights(path, net, META)
+    state, meta = load_file(str(path)), io._read(path)[1]
+    state["kernel.out.weight"] = torch.zeros(49, *state["kernel.out.weight"].shape[1:])
+    save_file(state, str(path), metadata={io.META_KEY: json.dumps(meta)})
+    with pytest.raises(InputError, match=r"r\.weights: its weights do not fit.*kernel\.out"):
+        io.load_weights(path)
