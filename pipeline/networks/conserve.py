@@ -151,15 +151,21 @@ def kernel_weights(logits: torch.Tensor, cover: torch.Tensor, tiles: torch.Tenso
     return torch.softmax(logits.masked_fill(~vu, float("-inf")), 1), ok
 
 
-def mix(values: torch.Tensor, own: torch.Tensor, wts: torch.Tensor, ok: torch.Tensor,
-        size: int) -> torch.Tensor:
-    """(B, C, H, W) ``sum_k w_ik v_k`` of the lenders' ``values`` (B, C, H, W), with the pixel's
-    own term from ``own`` (B, C, H, W) whether it may lend or not."""
+def mix(values: torch.Tensor, wts: torch.Tensor, ok: torch.Tensor, size: int) -> torch.Tensor:
+    """(B, C, H, W) ``sum_k w_ik v_k`` of the lenders' ``values`` (B, C, H, W); the pixel's own
+    term is its own value whether it may lend or not."""
     b, c, h, w = values.shape
     v = torch.where(ok[:, None], values, 0.0)
     vu = F.unfold(v, size, padding=size // 2).view(b, c, size * size, h, w)
     centre = size * size // 2
-    return (wts[:, None] * vu).sum(2) + wts[:, None, centre] * (own - vu[:, :, centre])
+    return (wts[:, None] * vu).sum(2) + wts[:, None, centre] * (values - vu[:, :, centre])
+
+
+def _integral(p: torch.Tensor, cover: torch.Tensor, wts: torch.Tensor, ok: torch.Tensor,
+              size: int) -> torch.Tensor:
+    # The pixel's own term is its own p / C even where C is below MIN_COVER (it is then the
+    # only term it trusts less than its neighbours', not a division by zero).
+    return mix(p / cover.clamp(min=MIN_COVER)[:, None], wts, ok, size) * cover[:, None]
 
 
 def parent_integral(p: torch.Tensor, cover: torch.Tensor, tiles: torch.Tensor | None,
@@ -168,10 +174,7 @@ def parent_integral(p: torch.Tensor, cover: torch.Tensor, tiles: torch.Tensor | 
     (B, 3, H, W), the parents' covered fractions ``cover`` (B, H, W), the pixels' tiles
     ``tiles`` (B, H, W; ``tile_ids``) and the kernel ``logits`` (B, K^2, H, W)."""
     wts, ok = kernel_weights(logits, cover, tiles, size)
-    # The pixel's own term is its own p / C even where C is below MIN_COVER (it is then the
-    # only term it trusts less than its neighbours', not a division by zero).
-    own = p / cover.clamp(min=MIN_COVER)[:, None]
-    return mix(own, own, wts, ok, size) * cover[:, None]
+    return _integral(p, cover, wts, ok, size)
 
 
 def conserve(logits: torch.Tensor, r: torch.Tensor, kernel_logits: torch.Tensor,
@@ -188,10 +191,8 @@ def conserve(logits: torch.Tensor, r: torch.Tensor, kernel_logits: torch.Tensor,
     p = m.mean(1)  # (B, 3, H, W): each child mean already counts its uncovered part as 0
     big_c = cov.mean(1)  # (B, H, W)
     wts, ok = kernel_weights(kernel_logits, big_c, tiles, size)
-    own = p / big_c.clamp(min=MIN_COVER)[:, None]
-    total = mix(own, own, wts, ok, size) * big_c[:, None]  # (B, 3, H, W)
-    flat = m.flatten(1, 2)
-    mt = mix(flat, flat, wts, ok, size).view_as(m)  # the filtered children
+    total = _integral(p, big_c, wts, ok, size)  # (B, 3, H, W)
+    mt = mix(m.flatten(1, 2), wts, ok, size).view_as(m)  # the filtered children
     lg = logits + torch.log(mt + PRIOR * mt.mean(1, keepdim=True) + TINY)
     lg = lg - lg.amax(1, keepdim=True)
     e = cov[:, :, None] * torch.exp(lg)

@@ -111,6 +111,12 @@ def encode_children(mean, var, count, scale):
                            np.log1p(np.asarray(count, np.float64))[..., None]], -1)
 
 
+def child_counts(r: np.ndarray) -> np.ndarray:
+    """(..., H, W) float32 the mean samples a child holds, from extended encoded children
+    (..., 16, 5, H, W; channel 4 ``log1p(count)``, ``encode_children``)."""
+    return np.expm1(np.asarray(r[..., 4, :, :], np.float32)).mean(-3)
+
+
 def scale_floor(brightest: float) -> float:
     """The floor of every scale, from the brightest sample mean of the crop or image."""
     return max(SCALE_FLOOR * brightest, SCALE_MIN)

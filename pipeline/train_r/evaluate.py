@@ -41,7 +41,7 @@ import numpy as np
 import torch
 
 from pipeline.imaging import LUMINANCE
-from pipeline.networks.inputs import Normalization
+from pipeline.networks.inputs import Normalization, child_counts
 from pipeline.networks.shrink import shrink
 from pipeline.train_r.examples import CropExamples, select_inputs
 
@@ -79,8 +79,7 @@ def predict(net: torch.nn.Module, norm: Normalization, ex: CropExamples, device:
         t0 = time.perf_counter()
         c = torch.as_tensor(ex.coverage[sl], device=device)
         tiles = torch.as_tensor(ex.tiles[sl].astype(np.int64), device=device)
-        n = torch.as_tensor(np.expm1(ex.r[sl][:, :, 4].astype(np.float32)).mean(1),
-                            device=device)
+        n = torch.as_tensor(child_counts(ex.r[sl]), device=device)
         y = net(norm.apply(g), r, w, c, tiles, n).clamp(min=0)
         if device.startswith("cuda"):
             torch.cuda.synchronize()

@@ -127,7 +127,8 @@ def spb_weights(spb: torch.Tensor, exponent: float) -> torch.Tensor:
 
 
 LEVEL_FRACTION = 0.01
-"""``field_l2``: a pixel's level is floored at this fraction of its example's mean level."""
+"""``field_l2``, ``score_l2``: a pixel's level is floored at this fraction of its example's mean
+level."""
 
 
 def own_level(prediction: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -136,6 +137,12 @@ def own_level(prediction: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     ``LEVEL_MIN``."""
     lum = torch.as_tensor(LUMINANCE, dtype=prediction.dtype, device=prediction.device)
     e = torch.einsum("bjchw,c->bhw", prediction.detach().clamp(min=0), lum) / prediction.shape[1]
+    return floored_level(e, mask)
+
+
+def floored_level(e: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """(B, H, W) the levels ``e`` floored at ``LEVEL_FRACTION`` of their mean over each
+    example's masked pixels and at ``LEVEL_MIN`` (as the evaluation floors its levels)."""
     m = mask.to(e.dtype)
     tile = (e * m).sum((1, 2)) / m.sum((1, 2)).clamp(min=1)
     return torch.maximum(e, LEVEL_FRACTION * tile[:, None, None]).clamp(min=LEVEL_MIN)
@@ -163,10 +170,7 @@ def score_l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
     level ``reference`` (B, H, W), floored as the evaluation floors it (module docstring)."""
     if reference is None:
         raise ValueError("score-l2 needs the pixels' GT levels (reference)")
-    m = mask.to(reference.dtype)
-    tile = (reference * m).sum((1, 2)) / m.sum((1, 2)).clamp(min=1)
-    e = torch.maximum(reference, LEVEL_FRACTION * tile[:, None, None]).clamp(min=LEVEL_MIN)
-    w = 1.0 / e[:, None, None] ** 2
+    w = 1.0 / floored_level(reference, mask)[:, None, None] ** 2
     kids = _masked_mean((prediction - target) ** 2 * w, mask, weight)
     if not parent_weight:
         return kids

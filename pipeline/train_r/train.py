@@ -31,7 +31,7 @@ import torch
 
 from pipeline.manifest.schema import RNetworkConfig, TrainRConfig
 from pipeline.networks import make_r_network
-from pipeline.networks.inputs import Normalization
+from pipeline.networks.inputs import Normalization, child_counts
 from pipeline.runner.checkpoint import load_checkpoint, save_checkpoint
 from pipeline.train_r.augment import augment
 from pipeline.train_r.examples import INPUTS, CropExamples, select_inputs
@@ -78,12 +78,6 @@ class ExampleStore:
         out["counts"] = child_counts(out["r"])
         out["g"], out["r"] = select_inputs(out["g"], out["r"], inputs)
         return out
-
-
-def child_counts(r: np.ndarray) -> np.ndarray:
-    """(B, H, W) float32 the mean samples a child holds, from extended encoded children
-    (B, 16, 5, H, W; channel 4 ``log1p(count)``)."""
-    return np.expm1(r[:, :, 4].astype(np.float32)).mean(1)
 
 
 def measure_normalization(store: ExampleStore, inputs: str = "extended") -> Normalization:
