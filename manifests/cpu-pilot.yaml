@@ -84,6 +84,8 @@ networks:
     integral_kernel: 9       # the filter's window (pixels)
     integral_layers: 3
     integral_kernels: 32
+    spread_level: 64         # a child mean above 64 x its tile's winsorized mean spreads its
+    # excess over the tile, in the same direction (networks.conserve)
 
   q:                        # Fig. 8: 2 convs of 50 kernels 3 x 3, then per-pixel FC layers
     conv_layers: 2

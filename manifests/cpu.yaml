@@ -85,6 +85,8 @@ networks:
     integral_kernel: 9       # the filter's window (pixels)
     integral_layers: 3
     integral_kernels: 32
+    spread_level: 64         # a child mean above 64 x its tile's winsorized mean spreads its
+    # excess over the tile, in the same direction (networks.conserve)
 
   q:                        # Fig. 8: 2 convs of 50 kernels 3 x 3, then per-pixel FC layers
     conv_layers: 2
@@ -98,7 +100,7 @@ networks:
 train_r:
   networks: [image-direction]
   inputs: [paper]           # the network the learned methods use
-  steps: 12000              # about 1.5 h at the filter's 2.2 steps a second on 2 cores
+  steps: 3000               # about 30 min on 2 cores, with keep_best (docs/train_r.md)
   batch_size: 8
   loss: score-l2            # the evaluation's block error over the GT level (loss.py)
   parent_weight: 1.0        # the integral's own error beside the children's (loss.py)

@@ -51,6 +51,7 @@ networks:
     direction_layers: 1
     direction_kernels: 8
     direction_kernel_size: 3
+    spread_level: 64        # as the cpu run: CI runs the firefly spreading end to end
   q:
     conv_layers: 1
     conv_kernels: 8

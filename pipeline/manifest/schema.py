@@ -389,6 +389,15 @@ class RNetworkConfig(Section):
                                  "per-pixel bandwidths, over the geometric channels (0: one "
                                  "learned bandwidth per channel for every pixel).")
     integral_kernels: int = Field(32, ge=1, description="Kernels per layer of those convs.")
+    count_exponent: float = Field(
+        0.0, ge=0, description="The conserving output's kernel bandwidths (their starting "
+        "values are those of 1 sample a child) scale by the mean samples a child holds to this "
+        "power: a wide window at few samples, a narrow one at many (networks.conserve).")
+    spread_level: float | None = Field(
+        None, gt=1, description="The conserving output's firefly spreading: a child mean "
+        "brighter than this many times its tile's winsorized mean luminance keeps that much in "
+        "place and its excess is shared over the tile's pixels in the same child direction "
+        "(each tile keeps each child's energy; networks.conserve). None: nothing spread.")
 
     @field_validator("integral_kernel")
     @classmethod

@@ -19,7 +19,9 @@ independent of the samples), never from the radiance:
   started at one global bandwidth per channel: a kernel that cannot die into one fixed blur,
   since the bandwidths' gradients never vanish together. The CNN reads the same channels and
   the mean number of samples a child holds (``counts``: the sampling plan, not the samples'
-  values), so the filter can be wide at 1 sample a block and narrow at 16.
+  values), so the filter can be wide at 1 sample a block and narrow at 16; and all bandwidths
+  start scaled by ``counts ** count_exponent`` (the starting bandwidths are those of 1 sample a
+  child).
 - **the integral** ``P_i``: the weighted parent sample means ``p_k`` (the mean of the 16
   children's sample means, each an unbiased estimate of the parent's covered mean), each over
   its parent's covered fraction ``C_k`` and back at the pixel's own ``C_i``::
@@ -38,6 +40,19 @@ independent of the samples), never from the radiance:
 
 The covered child values are ``16 P_i s_ij``: their mean over the children is ``P_i``, whatever
 the network says. The output is in the inputs' tile units, like the direct one.
+
+**Fireflies spread over the tile** (``spread_level``, off when None). A heavy-tailed sample (a
+caustic, a small light found by one sample in thousands) is unbiased but holds more error than
+the whole field: no window of pixels averages it down. Every child mean whose luminance is above
+``spread_level`` times its tile's winsorized mean keeps that much in place (it goes through the
+filter above); the excess is pooled per tile and child and shared over the tile's pixels by
+their covered fractions::
+
+    X_ij = c_ij sum_k x_kj / sum_k c_kj
+
+Child ``j`` is the same direction for every pixel of the tile (they share the hierarchy), so the
+light stays where it came from in direction and only spreads in space; each tile keeps the
+energy of each child exactly (the children's mean is ``P_i + mean_j X_ij``).
 """
 
 from __future__ import annotations
@@ -47,6 +62,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from pipeline.directions.blocks import CHILDREN
+from pipeline.imaging import LUMINANCE
 from pipeline.networks.inputs import GRADIENTS
 from pipeline.networks.layers import image_stack
 
@@ -55,8 +71,9 @@ MIN_COVER = 0.05
 ``p_k / C_k`` would divide noise by almost nothing)."""
 PRIOR = 0.1
 """The share of the filtered parent mean added to every filtered child mean in the shape."""
-FEATURE_BANDWIDTH = 1.0
-"""The starting ``a_f``: one standard deviation of a channel between two pixels costs a logit."""
+FEATURE_BANDWIDTH = 0.1
+"""The starting ``a_f``: ten standard deviations of a channel between two pixels cost a logit
+(the untrained filter's best of 1, 0.3, 0.1 and 0.03 on the shared scenes: docs/train_r.md)."""
 SPATIAL_BANDWIDTH = 1.0
 """The starting ``b``: the window's corner costs two logits against its centre."""
 TINY = 1e-30
@@ -76,8 +93,10 @@ class IntegralKernel(nn.Module):
     """Kernel logits (B, K^2, H, W) from the geometric channels of ``g``: the cross-bilateral
     weights of the module docstring, before the validity mask."""
 
-    def __init__(self, g_channels: int, size: int, layers: int, kernels: int) -> None:
+    def __init__(self, g_channels: int, size: int, layers: int, kernels: int,
+                 count_exponent: float = 0.0) -> None:
         super().__init__()
+        self.count_exponent = count_exponent
         if size % 2 != 1:
             raise ValueError(f"the integral kernel's size must be odd, got {size}")
         self.size = size
@@ -106,7 +125,13 @@ class IntegralKernel(nn.Module):
              else torch.log1p(CHILDREN * counts.to(g)[:, None]))
         x = torch.cat([g[:, self.channels], n], 1)
         h = self.stack(x) if self.stack is not None else x
-        return F.softplus(self.out(h) + self.log_bandwidth[None, :, None, None])
+        band = F.softplus(self.out(h) + self.log_bandwidth[None, :, None, None])
+        if counts is None or self.count_exponent == 0:
+            return band
+        # Kernel regression's rule: the more samples, the narrower the window that is worth
+        # its bias; the CNN above refines it per pixel.
+        n = counts.to(g)[:, None].clamp(min=1.0 / CHILDREN)
+        return band * n ** self.count_exponent
 
     def forward(self, g: torch.Tensor, counts: torch.Tensor | None = None) -> torch.Tensor:
         b, _, h, w = g.shape
@@ -177,17 +202,76 @@ def parent_integral(p: torch.Tensor, cover: torch.Tensor, tiles: torch.Tensor | 
     return _integral(p, cover, wts, ok, size)
 
 
+WINSOR_ROUNDS = 3
+"""Rounds of the tile's winsorized mean luminance (each clips at ``spread_level`` times the last
+round's mean): one firefly of luminance ``F`` among ``N`` child means moves round ``n``'s mean by
+about ``level^n F / N^(n+1)``."""
+
+
+def _tile_sums(x: torch.Tensor, key: torch.Tensor, bins: int) -> torch.Tensor:
+    """(bins, *x.shape[2:]) sums of ``x`` (B, P, ...) over the pixels ``P`` of each tile bin
+    ``key`` (B, P)."""
+    flat = x.flatten(0, 1)
+    out = torch.zeros((bins,) + flat.shape[1:], dtype=x.dtype, device=x.device)
+    return out.index_add_(0, key.flatten(), flat)
+
+
+def _tile_keys(tiles: torch.Tensor | None, shape: tuple[int, int, int],
+               device: torch.device) -> tuple[torch.Tensor, int]:
+    """(B, P) bin of every pixel (its example's tile; the last bin: no tile) and the bins."""
+    b = shape[0]
+    ids = tile_ids(tiles, shape, device).flatten(1)
+    valid = ids >= 0
+    tiles_per = int(ids.max()) + 1 if bool(valid.any()) else 0
+    bins = b * tiles_per + 1
+    key = torch.where(valid, ids + tiles_per * torch.arange(b, device=device)[:, None], bins - 1)
+    return key, bins
+
+
+def spread_fireflies(m: torch.Tensor, cov: torch.Tensor, tiles: torch.Tensor | None,
+                     level: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The child means ``m`` (B, 16, 3, H, W) split into what stays in place and the excess
+    shared over the tile (module docstring), both (B, 16, 3, H, W); ``cov`` (B, 16, H, W) the
+    children's covered fractions, ``tiles`` as ``tile_ids``. Pixels of no tile keep theirs."""
+    b, n, _, h, w = m.shape
+    key, bins = _tile_keys(tiles, (b, h, w), m.device)
+    if bins == 1:
+        return m, torch.zeros_like(m)
+    lum = torch.einsum("bnchw,c->bnhw", m, torch.as_tensor(LUMINANCE).to(m))
+    lum = lum.flatten(2).transpose(1, 2)  # (B, P, 16)
+    c = cov.flatten(2).transpose(1, 2)  # (B, P, 16)
+    weight = _tile_sums(c, key, bins).sum(1).clamp(min=TINY)  # covered children per tile
+    cap = torch.full((bins,), float("inf"), dtype=m.dtype, device=m.device)
+    for _ in range(WINSOR_ROUNDS):
+        mean = _tile_sums(torch.minimum(lum, cap[key][..., None]), key, bins).sum(1) / weight
+        cap = level * mean
+    cap[-1] = float("inf")
+    over = lum > cap[key][..., None]  # (B, P, 16)
+    keep = torch.where(over, cap[key][..., None] / lum.clamp(min=TINY), 1.0)
+    keep = keep.transpose(1, 2).reshape(b, n, 1, h, w)
+    kept = m * keep
+    excess = (m - kept).flatten(3).permute(0, 3, 1, 2)  # (B, P, 16, 3)
+    pooled = _tile_sums(excess, key, bins) / _tile_sums(c, key, bins).clamp(min=TINY)[..., None]
+    pooled[-1] = 0.0
+    spread = c[..., None] * pooled[key]  # (B, P, 16, 3)
+    return kept, spread.permute(0, 2, 3, 1).reshape(b, n, 3, h, w)
+
+
 def conserve(logits: torch.Tensor, r: torch.Tensor, kernel_logits: torch.Tensor,
-             coverage: torch.Tensor | None, tiles: torch.Tensor | None, size: int
-             ) -> torch.Tensor:
+             coverage: torch.Tensor | None, tiles: torch.Tensor | None, size: int,
+             spread_level: float | None = None) -> torch.Tensor:
     """The covered child values (B, 16, 3, H, W) from the network's shape ``logits``
     (B, 16, 3, H, W), the encoded children ``r`` (B, 16, C, H, W; channels 0-2
     ``log1p(mean / s)``), the ``kernel_logits`` (B, K^2, H, W), the children's ``coverage``
-    (B, 16, H, W; None: 1) and the pixels' ``tiles`` (B, H, W; ``tile_ids``)."""
+    (B, 16, H, W; None: 1), the pixels' ``tiles`` (B, H, W; ``tile_ids``) and the fireflies'
+    ``spread_level`` (None: none spread)."""
     b, _, _, h, w = logits.shape
     m = torch.expm1(r[:, :, :3].to(logits.dtype)).clamp(min=0)  # (B, 16, 3, H, W)
     cov = (torch.ones((b, CHILDREN, h, w), dtype=logits.dtype, device=logits.device)
            if coverage is None else coverage.to(logits.dtype))
+    spread = None
+    if spread_level is not None:
+        m, spread = spread_fireflies(m, cov, tiles, spread_level)
     p = m.mean(1)  # (B, 3, H, W): each child mean already counts its uncovered part as 0
     big_c = cov.mean(1)  # (B, H, W)
     wts, ok = kernel_weights(kernel_logits, big_c, tiles, size)
@@ -197,4 +281,5 @@ def conserve(logits: torch.Tensor, r: torch.Tensor, kernel_logits: torch.Tensor,
     lg = lg - lg.amax(1, keepdim=True)
     e = cov[:, :, None] * torch.exp(lg)
     shape = e / e.sum(1, keepdim=True).clamp(min=TINY)
-    return CHILDREN * total[:, None] * shape
+    out = CHILDREN * total[:, None] * shape
+    return out if spread is None else out + spread

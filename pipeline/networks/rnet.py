@@ -79,7 +79,8 @@ class RNetwork(nn.Module):
         self.g_channels = g_channels
         self.r_channels = r_channels
         self.kernel = (IntegralKernel(g_channels, cfg.integral_kernel, cfg.integral_layers,
-                                      cfg.integral_kernels) if self.conserving else None)
+                                      cfg.integral_kernels, cfg.count_exponent)
+                       if self.conserving else None)
 
     @property
     def conserving(self) -> bool:
@@ -101,7 +102,7 @@ class RNetwork(nn.Module):
         out = self._forward(g, r, wrap.to(device=g.device, dtype=torch.bool))
         if self.kernel is not None:
             return conserve(out, r, self.kernel(g, counts), coverage, tiles,
-                            self.cfg.integral_kernel)
+                            self.cfg.integral_kernel, self.cfg.spread_level)
         return out if coverage is None else out * coverage[:, :, None].to(out)
 
     def _forward(self, g: torch.Tensor, r: torch.Tensor, wrap: torch.Tensor) -> torch.Tensor:

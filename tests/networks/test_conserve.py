@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from pipeline.manifest.schema import RNetworkConfig
-from pipeline.networks.conserve import MIN_COVER, conserve, parent_integral
+from pipeline.networks.conserve import MIN_COVER, conserve, parent_integral, spread_fireflies
 from pipeline.networks.rnet import R_KINDS, make_r_network
 
 CFG = RNetworkConfig(image_layers=2, image_kernels=8, image_kernel_size=3, block_features=3,
@@ -61,6 +61,17 @@ def test_the_kernel_sees_no_radiance():
     assert not torch.allclose(net.kernel(g, one), net.kernel(g, many))
 
 
+def test_the_untrained_bandwidths_scale_with_the_samples_a_child_holds():
+    torch.manual_seed(2)
+    net = make_r_network(CFG.model_copy(update={"count_exponent": 0.5}), "image-direction",
+                         6, 5)
+    g = torch.randn(1, 6, 5, 5)
+    one, many = torch.full((1, 5, 5), 1.0), torch.full((1, 5, 5), 16.0)
+    torch.testing.assert_close(net.kernel.bandwidths(g, many), 4.0 * net.kernel.bandwidths(g, one))
+    # 1 sample a child is the reference: the bandwidths are the manifest's start there.
+    torch.testing.assert_close(net.kernel.bandwidths(g, one), net.kernel.bandwidths(g, None))
+
+
 def test_other_tiles_invalid_and_uncovered_neighbours_carry_no_weight():
     p = torch.ones(1, 3, 5, 5)
     p[0, :, 0, 0] = 1e6  # outside the tile's valid pixels
@@ -85,8 +96,9 @@ def test_other_tiles_invalid_and_uncovered_neighbours_carry_no_weight():
 
 
 def test_the_untrained_field_is_the_filter_and_it_does_not_cross_a_geometric_edge():
-    # Two flat regions side by side, their normals' channel 3 standard deviations apart, the
-    # left lit at 1 and the right at 100. The untrained network (its shape correction at 0) is
+    # Two flat regions side by side, their normals' channel 10 standard deviations apart (the
+    # starting bandwidth is wide: 10 deviations cost 10 logits), the left lit at 1 and the
+    # right at 100. The untrained network (its shape correction at 0) is
     # the kernel's filter of the children's means: the mean of a region inside it, and no
     # energy from the bright side in the dark one.
     torch.manual_seed(5)
@@ -94,7 +106,7 @@ def test_the_untrained_field_is_the_filter_and_it_does_not_cross_a_geometric_edg
     rng = np.random.default_rng(6)
     h, w = 6, 8
     g = torch.zeros(1, 6, h, w)
-    g[:, 0, :, 4:] = 3.0
+    g[:, 0, :, 4:] = 10.0
     level = np.where(np.arange(w) < 4, 1.0, 100.0)[None, None, None, None, :]
     means = level * rng.exponential(1.0, (1, 16, 1, h, w)).repeat(3, 2)
     with torch.no_grad():
@@ -122,15 +134,70 @@ def test_uncovered_children_get_nothing_and_the_rest_keep_the_energy():
                                rtol=1e-5, atol=1e-6)
 
 
+def test_spreading_keeps_each_tiles_energy_per_child_and_touches_no_other_tile():
+    rng = np.random.default_rng(7)
+    m = torch.as_tensor(rng.exponential(1.0, (2, 16, 3, 5, 6)), dtype=torch.float32)
+    m[0, 3, :, 2, 2] = 1e4  # fireflies in tile 0 of both examples
+    m[1, 7, :, 0, 0] = 1e5
+    cov = torch.as_tensor(rng.uniform(0.2, 1.0, (2, 16, 5, 6)), dtype=torch.float32)
+    ids = torch.zeros(2, 5, 6, dtype=torch.int64)
+    ids[:, :, 3:] = 1
+    ids[1, 0, 5] = -1  # a pixel of no tile keeps its own
+    kept, spread = spread_fireflies(m, cov, ids, 16.0)
+    assert (kept <= m).all() and (spread >= 0).all()
+    for b in range(2):
+        for t in range(2):
+            sel = ids[b] == t
+            torch.testing.assert_close((kept + spread)[b][..., sel].sum(-1),
+                                       m[b][..., sel].sum(-1), rtol=1e-5, atol=1e-3)
+    torch.testing.assert_close((kept + spread)[1, :, :, 0, 5], m[1, :, :, 0, 5])
+    # The firefly's excess stays in its child's direction and in its own tile.
+    assert float(spread[0, 3, 0, ids[0] == 0].min()) > 10.0
+    assert float(spread[0, :, :, ids[0] == 1].max()) == 0.0
+    others = [j for j in range(16) if j != 3]
+    assert float(spread[0, others][..., ids[0] == 0].max()) == 0.0
+    # No firefly, nothing spread: a smooth field goes through untouched.
+    smooth = torch.as_tensor(rng.uniform(0.5, 1.5, (1, 16, 3, 5, 6)), dtype=torch.float32)
+    k2, s2 = spread_fireflies(smooth, torch.ones(1, 16, 5, 6), None, 16.0)
+    torch.testing.assert_close(k2, smooth)
+    assert float(s2.abs().max()) == 0.0
+
+
+def test_spreading_a_rare_lobe_cuts_its_error_far_below_the_filters():
+    # Child 5 of every pixel holds a lobe on 1/256 of it, 1e4 times the background: one sample
+    # a child finds it in about one pixel of a 16 x 16 tile. In place, the pixel that found it
+    # holds 1e4 / 256 = 39 times the child's truth; spread over the tile, about the truth.
+    torch.manual_seed(8)
+    rng = np.random.default_rng(9)
+    net = make_r_network(CFG, "image-direction", 6, 5)
+    spreader = make_r_network(CFG.model_copy(update={"spread_level": 16.0}), "image-direction",
+                              6, 5)
+    spreader.load_state_dict(net.state_dict())
+    h = w = 16
+    true = np.ones(16)
+    true[5] += (1e4 - 1.0) / 256
+    g = torch.zeros(8, 6, h, w)
+    hit = rng.random((8, 16, h, w)) < 1 / 256
+    sample = np.where(hit & (np.arange(16) == 5)[None, :, None, None], 1e4, 1.0)
+    r = _encoded(np.repeat(sample[:, :, None], 3, 2))
+    wrap = torch.ones(8, dtype=torch.bool)
+    with torch.no_grad():
+        err = [float(((n(g, r, wrap)[:, :, 0] - torch.as_tensor(true)[None, :, None, None])
+                      ** 2).mean()) for n in (net, spreader)]
+    assert err[1] < 0.1 * err[0], err  # about 0.04: what is left is the tile's own Poisson noise
+
+
 @pytest.mark.slow
+@pytest.mark.parametrize("spread_level", [None, 16.0])
 @pytest.mark.parametrize("brightness", [1e3, 1e4])
-def test_a_small_bright_lobe_keeps_its_energy_over_many_draws(brightness):
+def test_a_small_bright_lobe_keeps_its_energy_over_many_draws(brightness, spread_level):
     # Every pixel sees the same field: background 1 and, inside child 5, a lobe on 1/64 of the
     # child 1e3-1e4 times brighter. One sample a child finds it once in 64 draws. An untrained
     # conserving network (random weights) keeps the field's energy in the mean over draws,
     # however it shapes each draw.
     torch.manual_seed(3)
-    net = make_r_network(CFG, "image-direction", 6, 5)
+    net = make_r_network(CFG.model_copy(update={"spread_level": spread_level}),
+                         "image-direction", 6, 5)
     for prm in net.parameters():
         prm.data.normal_(0, 0.3)
     rng = np.random.default_rng(4)
