@@ -99,7 +99,7 @@ networks:
 train_r:
   networks: [image-direction]
   inputs: [paper]           # the network the learned methods use
-  steps: 8000
+  steps: 3000               # cpu.yaml's: the pilot of its training, with keep_best
   batch_size: 8
   loss: score-l2            # the evaluation's block error over the GT level (loss.py)
   parent_weight: 1.0        # the integral's own error beside the children's (loss.py)

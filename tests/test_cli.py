@@ -93,6 +93,16 @@ def test_run_smoke_says_which_stages_ran(repo_root, tmp_path):
     assert b.returncode == 0, b.stderr
     strong = json.loads(b.stdout)
     assert strong["prior_samples"] == 1e9 and abs(strong["ratio"] / rec["ratio"] - 1) < 1e-4
+    # --untrained: the same configuration freshly initialized, on the same cached GT; seeded,
+    # so a second run scores the same, and it is not the trained weights' score.
+    b = _cli(repo_root, *args, "--untrained")
+    assert b.returncode == 0, b.stderr
+    fresh = json.loads(b.stdout)
+    assert fresh["untrained"] is True and rec["untrained"] is False
+    assert fresh["prior_samples"] is None and fresh["kind"] == rec["kind"]
+    assert fresh["ratio"] != pytest.approx(rec["ratio"], rel=1e-3)
+    again = json.loads(_cli(repo_root, *args, "--untrained").stdout)
+    assert again["ratio"] == fresh["ratio"] and again["rows"] == fresh["rows"]
     b = _cli(repo_root, *args, "--prior-samples", "-1")
     assert b.returncode == 2 and "--prior-samples" in b.stderr
     b = _cli(repo_root, *args, "--prior-samples", "blend")  # smoke trains no blend head

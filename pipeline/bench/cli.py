@@ -139,7 +139,8 @@ def _bench_reconstruct(args: argparse.Namespace) -> int:
     r = bench_reconstruct(args.checkpoint, args.scene, args.out, width=args.width,
                           crops=args.crops, device=args.device,
                           prior_samples=args.prior_samples,
-                          gt_samples_per_cell=args.gt_samples_per_cell)
+                          gt_samples_per_cell=args.gt_samples_per_cell,
+                          untrained=args.untrained)
     def g(x: float | None) -> str:
         return "-" if x is None else f"{x:.3g}"
 
@@ -300,6 +301,10 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     rc.add_argument("--gt-samples-per-cell", type=int, default=None, metavar="N",
                     help="GT samples per 256^2 cell (default: the training run's); a denser GT "
                     "puts less of its own noise into both scores")
+    rc.add_argument("--untrained", action="store_true",
+                    help="score the checkpoint's network freshly initialized (seeded by its "
+                    "run's manifest seed) instead of its weights: the start its training "
+                    "began from, for the conserving output the geometry filter alone")
     rc.add_argument("--json", action="store_true", help="print the result as JSON")
     rc.set_defaults(bench_func=_bench_reconstruct)
     ad = bsub.add_parser(

@@ -14,6 +14,10 @@ second GT (the noise floor) by the noise-corrected block error, the network's en
 image error of the integrated field per samples a pixel. ``ratio`` is the worst network/raw
 block-error ratio over spb 1-4 and depths 1-2, ``black_ratio`` the same against black,
 ``image_ratio`` the network/raw image error at 64 samples a pixel.
+
+With ``untrained``, the checkpoint's network is rebuilt freshly initialized from its stored
+configuration (torch seeded by the run's manifest seed) under its normalization: the start its
+training began from, which for the conserving output is the geometry filter alone.
 """
 
 from __future__ import annotations
@@ -98,16 +102,22 @@ def _manifest(resolved: Path, scene: Path, width: int, crops: int, depths: list[
 def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path, *,
                       width: int = 128, crops: int = 3, device: str = "cpu",
                       prior_samples: float | str | None = "stored",
-                      gt_samples_per_cell: int | None = None) -> dict[str, Any]:
+                      gt_samples_per_cell: int | None = None,
+                      untrained: bool = False) -> dict[str, Any]:
     """The scores of the module docstring; ``prior_samples``: ``"stored"`` (the checkpoint's
-    refinement), None (the network alone), ``"blend"`` (the stored blend head) or a prior
-    worth; ``gt_samples_per_cell``: a denser GT than the training's (None: the training's)."""
+    refinement; with ``untrained``, none), None (the network alone), ``"blend"`` (the stored
+    blend head) or a prior worth; ``gt_samples_per_cell``: a denser GT than the training's
+    (None: the training's); ``untrained``: the checkpoint's configuration freshly
+    initialized (module docstring)."""
+    import torch
     import yaml
 
     from pipeline.groundtruth.stage import GroundtruthStage
     from pipeline.manifest import parse_manifest
-    from pipeline.networks import load_blend, load_weights
+    from pipeline.manifest.schema import RNetworkConfig
+    from pipeline.networks import load_blend, load_weights, make_r_network
     from pipeline.networks.inputs import Normalization
+    from pipeline.networks.io import NETWORK_KEY
     from pipeline.runner import SerialExecutor, StageOutputs, run_stage
     from pipeline.scenegen.stage import ScenegenStage
     from pipeline.train_r import WEIGHTS
@@ -120,6 +130,12 @@ def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path
         raise InputError(f"{scene}: no such scene file")
     net, meta = load_weights(folder / WEIGHTS, device=device)
     trained = parse_manifest(yaml.safe_load(resolved.read_text()), str(resolved))
+    if untrained:
+        spec = meta[NETWORK_KEY]
+        torch.manual_seed(trained.seed % 2**63)
+        net = make_r_network(RNetworkConfig(**{"output": "direct", **spec["config"]}),
+                             spec["kind"], int(spec["g_channels"]),
+                             int(spec["r_channels"])).to(device).eval()
     depths = [int(d) for d in meta.get("depths") or trained.groundtruth.dense_depths()]
     if not depths:
         raise InputError(f"{folder / WEIGHTS}: the checkpoint names no trained block depth")
@@ -132,18 +148,20 @@ def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path
     files = prepare(folders, out / "prepared")
     norm = Normalization.from_json(meta["normalization"])
     inputs = meta.get("inputs", "paper")
-    blend = load_blend(folder / WEIGHTS)
-    if prior_samples == "stored":
+    blend = None if untrained else load_blend(folder / WEIGHTS)
+    if prior_samples == "stored" and untrained:
+        prior = None
+    elif prior_samples == "stored":
         prior = BLEND if blend is not None else meta.get("prior_samples")
     else:
         prior = prior_samples
     if prior == BLEND and blend is None:
         raise InputError(f"{folder / WEIGHTS}: --prior-samples blend: the checkpoint stores "
-                         "no blend head")
+                         "no blend head" + (" (--untrained has none)" if untrained else ""))
     sc, speed = score(net, norm, files, device, inputs, (prior,), blend, set(depths))
     name = column(prior)
     return {"checkpoint": str(checkpoint), "scene": str(scene), "kind": meta["network"]["kind"],
-            "inputs": inputs, "prior_samples": prior, "depths": depths,
+            "inputs": inputs, "prior_samples": prior, "depths": depths, "untrained": untrained,
             "gt_samples_per_cell": manifest.groundtruth.gt_samples_per_cell,
             "crops": len(files), "width": width,
             "rows": sc.rows(name), "image": sc.image_rows(name),
