@@ -9,8 +9,13 @@ layers hold for every arrow.
 
 Layers, bottom up:
 
-- shared code: ``LOWER`` (directions, storage, render, scenes, manifest, runner, seeds, errors,
-  imaging, networks) imports only shared code;
+- the bottom: ``BOTTOM`` (directions, jit, seeds, errors, imaging) imports only itself: the
+  direction and block math sits under the renderer, never above it;
+- shared code: ``LOWER`` (the bottom, storage, render, scenes, manifest, runner, networks)
+  imports only shared code;
+- the adaptive sampler (``adaptive``, Algorithm 2 and its inputs, which the training of the
+  Q-network, the evaluation and ours all run) imports shared code and the groundtruth stage by
+  its published names, never a training stage or what runs it;
 - the stages: ``STAGES`` each import shared code, and another stage only by the names its
   package publishes (``pipeline.<stage>`` itself, never ``pipeline.<stage>.<module>``);
 - the tools over the stages: the benchmarks (``TOOLS``) measure stage code and may import it;
@@ -26,8 +31,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "pipeline"
 
-LOWER = ("directions", "storage", "render", "scenes", "manifest", "runner", "seeds", "errors",
-         "imaging", "networks")
+BOTTOM = ("directions", "jit", "seeds", "errors", "imaging")
+LOWER = BOTTOM + ("storage", "render", "scenes", "manifest", "runner", "networks")
+SAMPLER = ("adaptive",)
 STAGES = ("scenegen", "groundtruth", "train_r", "train_q", "eval", "ours")
 TOOLS = ("bench",)
 
@@ -146,6 +152,22 @@ def test_no_import_cycles():
 def test_shared_code_does_not_import_stages_or_tools():
     bad = [(m, t) for m, ts in GRAPH.items() if _top(m) in LOWER
            for t in ts if _top(t) in STAGES + TOOLS]
+    assert bad == []
+
+
+def test_direction_math_sits_under_the_renderer():
+    bad = [(m, t) for m, ts in GRAPH.items() if _top(m) in BOTTOM
+           for t in ts if _top(t) not in BOTTOM]
+    assert bad == []
+
+
+def test_the_sampler_imports_no_training_stage():
+    """Rendering runs Algorithm 2: it reads a groundtruth crop's published form, never train_r's
+    or train_q's code, the evaluation or the tools."""
+    seen = [m for m in GRAPH if _top(m) in SAMPLER]
+    assert "pipeline.adaptive.tiles" in seen and "pipeline.adaptive.film" in seen
+    bad = [(m, t) for m in seen for t in GRAPH[m]
+           if _top(t) not in LOWER + SAMPLER and t != "pipeline.groundtruth"]
     assert bad == []
 
 

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -52,6 +54,22 @@ class LearnedCheckpoint:
         return float(self.card.get("seconds_per_pixel", 8e-3))
 
 
+@contextmanager
+def _readable(path: Path) -> Iterator[None]:
+    """A file of the checkpoint that cannot be parsed (truncated, overwritten, of another
+    version) is an input error naming it, not a traceback from the parser."""
+    from safetensors import SafetensorError
+
+    try:
+        yield
+    except InputError:
+        raise
+    except (OSError, ValueError, KeyError, TypeError, RuntimeError, SafetensorError) as e:
+        first = (str(e).strip().splitlines() or [""])[0][:200]
+        raise InputError(f"{path}: unreadable ({type(e).__name__}: {first}); ship the "
+                         "checkpoint again (python -m pipeline ship-checkpoint)") from None
+
+
 def load_checkpoint(folder: str | Path | None = None, device: str = "cpu") -> LearnedCheckpoint:
     """The checkpoint in ``folder`` (None: the shipped one); InputError naming what is missing."""
     from pipeline.adaptive.algorithm2 import QModel
@@ -65,19 +83,23 @@ def load_checkpoint(folder: str | Path | None = None, device: str = "cpu") -> Le
         if not (folder / need).is_file():
             raise InputError(f"{folder}: no {need} (expected a checkpoint folder, "
                              f"python -m pipeline ship-checkpoint)")
-    card = json.loads((folder / CARD).read_text())
-    qnet, qmeta = load_q(folder / Q_FILE, device)
-    lim = qmeta["limits"]
-    rmodel = RModel.load(folder / R_FOLDER, device)
+    with _readable(folder / CARD):
+        card = json.loads((folder / CARD).read_text())
+        render = (int(card["tile_size"]), int(card["feature_spp"]), int(card.get("max_chain", 8)))
+    with _readable(folder / Q_FILE):
+        qnet, qmeta = load_q(folder / Q_FILE, device)
+        lim = qmeta["limits"]
+        qmodel = QModel(qnet, Normalization.from_json(qmeta["normalization"]), device)
+        max_depth, max_spb, max_actions = (int(lim[k]) for k in ("max_depth", "max_spb",
+                                                                  "max_actions"))
+        stop, initial = float(qmeta["stop_fraction"]), int(qmeta.get("initial_depth", 1))
+    with _readable(folder / R_FOLDER / "weights.safetensors"):
+        rmodel = RModel.load(folder / R_FOLDER, device)
     # The R-network reconstructs only the depths it was trained on (its GT was dense enough).
-    depth = int(lim["max_depth"])
     if rmodel.meta.get("depths"):
-        depth = min(depth, max(int(d) for d in rmodel.meta["depths"]))
-    return LearnedCheckpoint(
-        folder, QModel(qnet, Normalization.from_json(qmeta["normalization"]), device),
-        rmodel, Limits(depth, int(lim["max_spb"]), int(lim["max_actions"])),
-        float(qmeta["stop_fraction"]), int(qmeta.get("initial_depth", 1)),
-        int(card["tile_size"]), int(card["feature_spp"]), int(card.get("max_chain", 8)), card)
+        max_depth = min(max_depth, max(int(d) for d in rmodel.meta["depths"]))
+    return LearnedCheckpoint(folder, qmodel, rmodel, Limits(max_depth, max_spb, max_actions),
+                             stop, initial, *render, card)
 
 
 def _task(run: Path, stage: str, name: str) -> Path:

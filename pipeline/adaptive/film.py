@@ -1,7 +1,7 @@
 """A whole film cut into the tiles the adaptive sampler works on (DESIGN.md sections 3 and 4).
 
 At render time there is no groundtruth crop: the G-buffer features of every film pixel are
-traced here (``groundtruth.features.crop_features``, the same code and sub-pixel samples as the
+traced here (``groundtruth.crop_features``, the same code and sub-pixel samples as the
 dataset), the film is cut into ``tile x tile`` tiles (edge tiles padded with invalid pixels), and
 each tile gets what ``tiles.TileInputs`` holds for a crop: its frame (the tile normal of
 ``directions.frames.tile_frames``), its pixels' first vertices and normals, and the R-network's G
@@ -41,8 +41,7 @@ def film_tiles(mi: Any, scene: Any, tile: int, feature_spp: int, seed: int,
                max_chain: int = 8) -> FilmTiles:
     """The tiles of ``scene``'s film (call after ``init_mitsuba``)."""
     from pipeline.directions.frames import tile_frames, to_local
-    from pipeline.groundtruth import G_LAYERS
-    from pipeline.groundtruth.features import crop_features
+    from pipeline.groundtruth import G_LAYERS, crop_features
     from pipeline.networks.inputs import geometry, reference_depth
 
     width, height = (int(x) for x in scene.sensors()[0].film().size())

@@ -20,7 +20,7 @@ import numpy as np
 from pipeline.adaptive.tiles import TileInputs
 from pipeline.directions import blocks as B
 from pipeline.directions.square import square_to_local
-from pipeline.render.jit import aligned
+from pipeline.jit import aligned
 from pipeline.render.tracer import IncidentRadianceTracer
 from pipeline.seeds import uint32_seed
 

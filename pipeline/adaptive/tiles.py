@@ -54,14 +54,13 @@ def crop_tiles(folder: str | Path, tile: int) -> TileInputs:
     one the crop's tile frames were built with)."""
     from pipeline.groundtruth import G_LAYERS, open_crop
     from pipeline.networks.inputs import geometry, reference_depth
-    from pipeline.train_r.examples import tile_geometry
 
     crop = open_crop(folder)
     feats = crop.features
     h, w = feats["mask"].shape
     part = TilePartition(h, w, tile)
     geo = geometry(feats, G_LAYERS)  # (24, h, w)
-    extra = tile_geometry(crop, reference_depth(feats))  # (6, h, w)
+    extra = crop.tile_geometry(reference_depth(feats))  # (6, h, w)
     full = np.concatenate([geo, np.zeros((2, h, w), np.float32), extra], 0)
     pix = crop.pixels
     index = np.full((h, w), -1, np.int64)

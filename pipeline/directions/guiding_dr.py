@@ -19,7 +19,7 @@ from pipeline.directions.guiding import (
     probabilities_from_cdf,
 )
 from pipeline.directions.hierarchy import Hierarchy
-from pipeline.render.jit import aligned
+from pipeline.jit import aligned
 
 
 class LeafDistributionDr:

@@ -25,7 +25,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from pipeline.errors import InputError
 from pipeline.eval.applications import MethodUnavailable
@@ -38,6 +37,7 @@ from pipeline.manifest.method_names import (
     parse_method_name,
 )
 from pipeline.manifest.schema import EvalConfig, RenderConfig
+from pipeline.runner.progress import bar
 from pipeline.seeds import uint32_seed
 
 TEST_VARIANTS = "8:rgb,16:lum,16:lum:floor,8:rgb:floor"
@@ -150,12 +150,11 @@ def cached_reference(mi: Any, scene: Any, o: EvalConfig, run: SceneRun, cache: P
     from pipeline.eval.reference import reference_rounds
 
     t0 = time.perf_counter()
-    with tqdm(total=16, desc=name.replace("-", " "), unit="round",
-              disable=not run.progress) as bar:
+    with bar(run.progress, total=16, desc=name.replace("-", " "), unit="round") as shown:
         rounds, per, cached = reference_rounds(
             mi, scene, o.reference_spp, o.depth(run.render), uint32_seed(run.seed, name), cache,
-            key, on_round=lambda k: bar.update(1), integrator=integrator)
-        bar.update(16 - bar.n)
+            key, on_round=lambda k: shown.update(1), integrator=integrator)
+        shown.update(16 - shown.n)
     ref = metrics.Rounds(rounds)
     return ref, report.ReferenceResult(
         spp=int(rounds.shape[0] * per), rmse_estimate=metrics.rmse_estimate(ref),
@@ -216,11 +215,11 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
     results, finals, tests, squares = [], {}, {}, {}
     budgets = sorted(float(b) for b in o.budgets)
     oracles = [m for m in methods if isinstance(m, Oracle)]
-    with tqdm(total=len(oracles), desc="oracle GT (not timed)",
-              disable=not (progress and oracles)) as bar:
+    with bar(progress and bool(oracles), total=len(oracles),
+             desc="oracle GT (not timed)") as shown:
         for m in oracles:
             m.guide(ec)
-            bar.update(1)
+            shown.update(1)
     test_rounds: dict[str, list[np.ndarray]] = {m.name: [] for m in methods}
     test_spp = {m.name: 0 for m in methods}
     for bi, budget in enumerate(budgets):
@@ -233,9 +232,10 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
                     continue
                 desc = f"{m.name} @ {budget:g}s" + (f" #{r + 1}" if o.repeats > 1 else "")
                 m_seed = uint32_seed(seed, "method", m.name, budget, *((r,) if r else ()))
-                with tqdm(desc=desc, unit="round", disable=not progress) as bar:
+                with bar(progress, desc=desc, unit="round") as shown:
                     try:
-                        done = m.run(ec, budget, m_seed, on_round=lambda k, spp: bar.update(1))
+                        done = m.run(ec, budget, m_seed,
+                                     on_round=lambda k, spp: shown.update(1))
                     except MethodUnavailable as e:
                         unavailable[m.name] = str(e)
                         print(f"{spec}: {m.name}: {e}; the other methods go on", file=sys.stderr)

@@ -15,8 +15,8 @@ from pipeline.groundtruth.dataset import (
     open_crop,
     split_crops,
 )
-from pipeline.groundtruth.features import G_LAYERS
+from pipeline.groundtruth.features import G_LAYERS, crop_features
 from pipeline.groundtruth.field import block_means, trace_fields
 
-__all__ = ["G_LAYERS", "Buffer", "Crop", "TileFrame", "block_means", "crop_splits", "open_crop",
-           "split_crops", "trace_fields"]
+__all__ = ["G_LAYERS", "Buffer", "Crop", "TileFrame", "block_means", "crop_features",
+           "crop_splits", "open_crop", "split_crops", "trace_fields"]

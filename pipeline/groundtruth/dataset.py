@@ -194,6 +194,14 @@ class Crop:
                          to_local(pos - origin[tile], frame).astype(np.float32),
                          origin.astype(np.float32))
 
+    def tile_geometry(self, ref_depth: float) -> np.ndarray:
+        """(6, H, W) each pixel's shading normal and position in its tile's frame (position over
+        ``ref_depth``, the crop's mean depth), 0 outside the valid pixels: the extended
+        inputs' geometry, read by training and by the adaptive sampler alike."""
+        tf = self.tile_frame()
+        a = np.concatenate([tf.normal, tf.position / ref_depth], -1)
+        return np.nan_to_num(self.to_image(a.astype(np.float32)).transpose(2, 0, 1))
+
     def to_image(self, values: np.ndarray, fill: float = 0.0) -> np.ndarray:
         """Per-valid-pixel ``values`` (V, ...) scattered into the crop: (H, W, ...)."""
         h, w = self.features["mask"].shape

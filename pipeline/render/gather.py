@@ -43,8 +43,8 @@ import mitsuba as mi
 import numpy as np
 
 from pipeline.directions.square import INV_PI, local_to_square
+from pipeline.jit import aligned
 from pipeline.render.guided.integrator import film_pixel, mis_weight
-from pipeline.render.jit import aligned
 from pipeline.render.tracer import first_hit_emission
 
 NAME = "field_gather"

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.render.jit import aligned
+from pipeline.jit import aligned
 from pipeline.seeds import uint32_seed
 
 

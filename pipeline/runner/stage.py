@@ -42,6 +42,7 @@ from tqdm import tqdm
 from pipeline.errors import InputError
 from pipeline.manifest.schema import Manifest
 from pipeline.runner.executor import Executor
+from pipeline.runner.progress import bar, interactive
 from pipeline.runner.task import Task, package_versions, source_hash, task_hash, task_record
 from pipeline.seeds import task_rng, uint32_seed
 from pipeline.storage.atomic import (
@@ -81,9 +82,8 @@ class TaskContext:
                  initial: int = 0) -> tqdm:
         """A progress bar for steps or epochs inside the task (shown on stderr unless the run is
         quiet); use it as a context manager and ``update`` it."""
-        return tqdm(total=total, desc=f"{self.task.id} {desc}".strip(), unit=unit,
-                    initial=initial, disable=not self.show_progress, file=sys.stderr,
-                    leave=False, dynamic_ncols=True)
+        return bar(self.show_progress, total=total, desc=f"{self.task.id} {desc}".strip(),
+                   unit=unit, initial=initial, leave=False)
 
     def rng(self, *sub: object) -> np.random.Generator:
         """A generator derived from (manifest seed, stage, task id, *sub)."""
@@ -344,9 +344,11 @@ def run_stage(
         calls = [TaskCall(stage_ref(stage), manifest, t, stage_dir / folders[t.id], threads,
                           records[t.id], dev, progress and executor.workers <= 1)
                  for t in todo]
-        bar = tqdm(total=len(tasks), initial=report.skipped, desc=stage.name, unit="task",
-                   disable=not progress or not tasks, file=sys.stderr, dynamic_ncols=True)
-        with bar:
+        drawn = progress and bool(tasks) and interactive()
+        lines = progress and bool(tasks) and not drawn  # a log: one line per task, no bar
+        with bar(drawn, total=len(tasks), initial=report.skipped, desc=stage.name,
+                 unit="task") as shown:
+            finished = report.skipped
             for outcome in executor.map_unordered(execute_task, calls):
                 task = todo[outcome.index]
                 if outcome.error is None:
@@ -358,9 +360,14 @@ def run_stage(
                         report.input_errors += 1
                     _log(out_root, stage.name, f"FAILED {task.id}: {outcome.error}\n"
                          f"{outcome.detail or ''}")
-                    bar.write(f"{stage.name}: task {task.id} failed: {outcome.error}",
-                              file=sys.stderr)
-                bar.update(1)
+                    shown.write(f"{stage.name}: task {task.id} failed: {outcome.error}",
+                                file=sys.stderr)
+                shown.update(1)
+                finished += 1
+                if lines:
+                    state = "done" if outcome.error is None else "FAILED"
+                    print(f"{stage.name}: {finished}/{len(tasks)} {state} {task.id} "
+                          f"({outcome.seconds:.1f} s)", file=sys.stderr, flush=True)
         _remove_empty(stage_dir / WORK)
         done = {tid: folders[tid] for tid in ids if (stage_dir / folders[tid]).is_dir()}
         index = {"stage": stage.name, "code_version": version, "tasks": done,

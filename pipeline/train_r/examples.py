@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.directions import blocks as B
-from pipeline.groundtruth import G_LAYERS, Crop, block_means, open_crop
+from pipeline.groundtruth import G_LAYERS, block_means, open_crop
 from pipeline.imaging import LUMINANCE
 from pipeline.networks.coverage import covered_fraction
 from pipeline.networks.inputs import (
@@ -35,7 +35,7 @@ from pipeline.networks.inputs import (
 )
 
 __all__ = ["G_CHANNELS", "INPUTS", "R_CHANNELS", "CropExamples", "crop_examples", "geometry",
-           "select_inputs", "tile_geometry"]
+           "select_inputs"]
 
 G_CHANNELS, R_CHANNELS = INPUTS["extended"]
 """The channels prepared: the extended set, of which the paper's are the first."""
@@ -111,14 +111,6 @@ def block_variance(cell_var: np.ndarray, depth: int) -> np.ndarray:
     return np.repeat(np.repeat(cell_var, r, axis=1), r, axis=2)
 
 
-def tile_geometry(crop: Crop, ref_depth: float) -> np.ndarray:
-    """(6, H, W) each pixel's shading normal and position in its tile's frame (position over
-    the crop's mean depth), 0 outside the valid pixels."""
-    tf = crop.tile_frame()
-    a = np.concatenate([tf.normal, tf.position / ref_depth], -1)
-    return np.nan_to_num(crop.to_image(a.astype(np.float32)).transpose(2, 0, 1))
-
-
 def crop_examples(folder: str | Path) -> CropExamples | None:
     """Every (buffer, parent slot) example of the groundtruth crop in ``folder``; None when it
     has none (no valid pixel)."""
@@ -130,7 +122,7 @@ def crop_examples(folder: str | Path) -> CropExamples | None:
     tile = np.asarray(crop.group["tile_of_pixel"][:])
     normal = crop.tile_frame().normal  # (V, 3) each pixel's normal in its tile's frame
     geo = geometry(feats, G_LAYERS)
-    extra = tile_geometry(crop, reference_depth(feats))
+    extra = crop.tile_geometry(reference_depth(feats))
     field = crop.gt(slice(None))  # (V, G, G, 3), decoded once
     field2 = crop.gt2(slice(None)) if crop.has_gt2 else None
     err = crop.gt_stderr(slice(None))

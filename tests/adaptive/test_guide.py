@@ -94,6 +94,27 @@ def test_a_bad_checkpoint_folder_is_an_input_error(tmp_path, bad):
         load_checkpoint(folder)
 
 
+@pytest.mark.parametrize("name, damage", [
+    ("q.safetensors", "truncate"), ("q.safetensors", "garbage"),
+    ("r/weights.safetensors", "truncate"), ("card.json", "truncate"),
+])
+def test_an_unreadable_checkpoint_file_is_an_input_error_naming_it(tmp_path, name, damage):
+    import shutil
+
+    from pipeline.adaptive.checkpoint import SHIPPED, load_checkpoint
+    from pipeline.errors import InputError
+
+    folder = tmp_path / "ck"
+    shutil.copytree(SHIPPED, folder)
+    f = folder / name
+    data = f.read_bytes()
+    f.write_bytes(data[: len(data) // 3] if damage == "truncate" else b"\x07" * len(data))
+    with pytest.raises(InputError) as e:
+        load_checkpoint(folder)
+    line = str(e.value)
+    assert str(f) in line and "unreadable" in line and "\n" not in line
+
+
 def test_the_shipped_checkpoint_loads_with_its_card():
     from pipeline.adaptive.checkpoint import SHIPPED, load_checkpoint
 

@@ -84,6 +84,25 @@ def test_eval_scene_bad_input_is_one_line_and_exit_2(repo_root, tmp_path, extra,
     assert not (tmp_path / "o" / "report.json").exists()
 
 
+def test_eval_scene_refuses_a_corrupt_checkpoint_before_rendering(repo_root, tmp_path):
+    import shutil
+
+    from pipeline.adaptive.checkpoint import SHIPPED
+
+    folder, cache = tmp_path / "ck", tmp_path / "cache"
+    shutil.copytree(SHIPPED, folder)
+    q = folder / "q.safetensors"
+    q.write_bytes(q.read_bytes()[:1000])
+    r = _cli(repo_root, "eval-scene", "--scene", "cornell-box", "--out", str(tmp_path / "o"),
+             "--budgets", "1", "--methods", "pt,ours", "--checkpoint", str(folder),
+             "--width", "8", "--height", "8", "--cache", str(cache), "--no-progress")
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = [x for x in r.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:") and str(q) in lines[0], r.stderr
+    assert not cache.exists() or not any(cache.rglob("*"))  # no reference was rendered
+    assert not (tmp_path / "o" / "report.json").exists()
+
+
 _NAN_EMITTER = """<scene version="3.0.0">
     <sensor type="perspective">
         <float name="fov" value="40"/>

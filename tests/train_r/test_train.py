@@ -245,7 +245,6 @@ def test_the_reconstructor_on_linear_statistics_matches_the_training_examples(hd
         scale_floor,
     )
     from pipeline.train_r.evaluate import BLEND, predict, refined
-    from pipeline.train_r.examples import tile_geometry
 
     folder = hdr_crops[1e5]
     crop, ex = open_crop(folder), crop_examples(folder)
@@ -262,7 +261,7 @@ def test_the_reconstructor_on_linear_statistics_matches_the_training_examples(hd
     torch.nn.init.normal_(head.mlp[-1].weight)
     rec = RadianceReconstructor(net, norm, "extended", scale_floor(brightest), blend=head)
     geo = np.concatenate([geometry(feats, G_LAYERS), np.zeros((2,) + feats["mask"].shape),
-                          tile_geometry(crop, reference_depth(feats))], 0)
+                          crop.tile_geometry(reference_depth(feats))], 0)
     n, checked = 0, 0
     for b in bufs:
         pid = b.parents[tile]

@@ -20,7 +20,7 @@ import numpy as np
 from pipeline.directions.guiding import LeafDistribution
 from pipeline.directions.guiding_dr import LeafDistributionDr
 from pipeline.directions.square import INV_PI, local_to_square, square_to_local
-from pipeline.render.jit import aligned
+from pipeline.jit import aligned
 
 VERTEX_GATE = 0.95
 """Cosine between a path's vertex normal and its pixel's above which a per-vertex-frame guide

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.render.jit import JIT_ALIGNMENT, aligned
+from pipeline.jit import JIT_ALIGNMENT, aligned
 
 
 def test_aligned_copies_values_on_the_boundary():
