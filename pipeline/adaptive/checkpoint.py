@@ -5,8 +5,9 @@ A checkpoint folder holds ``q.safetensors`` (the Q-network, its metadata naming 
 the stop rule), ``r/weights.safetensors`` (the R-network), ``card.json`` (what a render needs:
 the tile size and the feature samples of the G maps; and what a reader needs: the data, the
 steps, the validation and test numbers, the command) and ``MODEL_CARD.md``. ``ship`` makes one
-from a pipeline run (``python -m pipeline ship-checkpoint``); the project ships the one of
-``manifests/cpu.yaml`` in ``pipeline/models/cpu``, the default of every learned method.
+from a pipeline run (``python -m pipeline ship-checkpoint``); the project ships one trained by
+a CPU manifest (its card names which) in ``pipeline/models/cpu``, the default of every learned
+method.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from typing import Any
 from pipeline.errors import InputError
 
 SHIPPED = Path(__file__).resolve().parent.parent / "models" / "cpu"
-"""The checkpoint the project ships (trained on ``manifests/cpu.yaml``)."""
+"""The checkpoint the project ships (its ``MODEL_CARD.md`` names the manifest)."""
 Q_FILE = "q.safetensors"
 R_FOLDER = "r"
 CARD = "card.json"

@@ -38,7 +38,11 @@ def test_ours_runs_algorithm2_and_counts_it(ctx, monkeypatch):
     assert run.preprocess_s >= x["learned"]["total_s"]  # Algorithm 2 is in the method's time
     assert run.time_s >= run.preprocess_s and np.all(np.isfinite(run.image))
     assert 0 < x["alpha_mean"] <= 0.5 and x["samples_per_pixel"] > 16
-    assert ec.shared["ours:field"].values.shape == (400, 4096)
+    # The field's grid is the finest depth the checkpoint reconstructs: 4^d cells a side.
+    from pipeline.adaptive.checkpoint import load_checkpoint
+
+    side = 4 ** load_checkpoint().limits.max_depth
+    assert ec.shared["ours:field"].values.shape == (400, side * side)
     assert ec.shared["ours:seconds_per_pixel"] > 0
 
 
