@@ -114,10 +114,9 @@ def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path
 
     from pipeline.groundtruth.stage import GroundtruthStage
     from pipeline.manifest import parse_manifest
-    from pipeline.manifest.schema import RNetworkConfig
-    from pipeline.networks import load_blend, load_weights, make_r_network
+    from pipeline.networks import load_blend, load_weights
     from pipeline.networks.inputs import Normalization
-    from pipeline.networks.io import NETWORK_KEY
+    from pipeline.networks.io import NETWORK_KEY, network_from_meta
     from pipeline.runner import SerialExecutor, StageOutputs, run_stage
     from pipeline.scenegen.stage import ScenegenStage
     from pipeline.train_r import WEIGHTS
@@ -131,11 +130,8 @@ def bench_reconstruct(checkpoint: str | Path, scene: str | Path, out: str | Path
     net, meta = load_weights(folder / WEIGHTS, device=device)
     trained = parse_manifest(yaml.safe_load(resolved.read_text()), str(resolved))
     if untrained:
-        spec = meta[NETWORK_KEY]
         torch.manual_seed(trained.seed % 2**63)
-        net = make_r_network(RNetworkConfig(**{"output": "direct", **spec["config"]}),
-                             spec["kind"], int(spec["g_channels"]),
-                             int(spec["r_channels"])).to(device).eval()
+        net = network_from_meta(meta[NETWORK_KEY]).to(device).eval()
     depths = [int(d) for d in meta.get("depths") or trained.groundtruth.dense_depths()]
     if not depths:
         raise InputError(f"{folder / WEIGHTS}: the checkpoint names no trained block depth")

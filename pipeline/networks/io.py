@@ -95,15 +95,21 @@ def _read(path: Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     return _st.load_file(str(path)), json.loads(header[META_KEY])
 
 
+def network_from_meta(spec: dict[str, Any]) -> RNetwork:
+    """A freshly initialized network of the kind, config and input widths that ``spec`` (the
+    metadata's ``network`` entry, ``network_meta``) describes; seed torch's generator first."""
+    # Checkpoints from before the conserving output gave the child values directly.
+    cfg = RNetworkConfig(**{"output": "direct", **spec["config"]})
+    return make_r_network(cfg, spec["kind"], int(spec["g_channels"]), int(spec["r_channels"]))
+
+
 def load_weights(path: str | Path,
                  device: torch.device | str = "cpu") -> tuple[RNetwork, dict[str, Any]]:
     """The network saved at ``path`` (rebuilt from its metadata, weights loaded, eval mode, on
     ``device``) and the stored metadata (the caller's dict plus ``network``)."""
     state, meta = _read(Path(path))
     spec = meta[NETWORK_KEY]
-    # Checkpoints from before the conserving output gave the child values directly.
-    cfg = RNetworkConfig(**{"output": "direct", **spec["config"]})
-    net = make_r_network(cfg, spec["kind"], int(spec["g_channels"]), int(spec["r_channels"]))
+    net = network_from_meta(spec)
     try:
         net.load_state_dict({k: v for k, v in state.items() if not k.startswith(BLEND_PREFIX)},
                             strict=True)

@@ -344,11 +344,10 @@ def run_stage(
         calls = [TaskCall(stage_ref(stage), manifest, t, stage_dir / folders[t.id], threads,
                           records[t.id], dev, progress and executor.workers <= 1)
                  for t in todo]
-        drawn = progress and bool(tasks) and interactive()
-        lines = progress and bool(tasks) and not drawn  # a log: one line per task, no bar
-        with bar(drawn, total=len(tasks), initial=report.skipped, desc=stage.name,
+        shown_at_all = progress and bool(tasks)
+        lines = shown_at_all and not interactive()  # a log: one line per task, no bar
+        with bar(shown_at_all, total=len(tasks), initial=report.skipped, desc=stage.name,
                  unit="task") as shown:
-            finished = report.skipped
             for outcome in executor.map_unordered(execute_task, calls):
                 task = todo[outcome.index]
                 if outcome.error is None:
@@ -363,9 +362,9 @@ def run_stage(
                     shown.write(f"{stage.name}: task {task.id} failed: {outcome.error}",
                                 file=sys.stderr)
                 shown.update(1)
-                finished += 1
                 if lines:
                     state = "done" if outcome.error is None else "FAILED"
+                    finished = report.skipped + report.ran + len(report.failed)
                     print(f"{stage.name}: {finished}/{len(tasks)} {state} {task.id} "
                           f"({outcome.seconds:.1f} s)", file=sys.stderr, flush=True)
         _remove_empty(stage_dir / WORK)
