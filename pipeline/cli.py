@@ -79,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seconds-per-pixel", type=float, default=None,
                    help="the measured preprocessing of 'ours' per film pixel, for the card "
                    "(its first guess of the time before a scene has run)")
+    p.add_argument("--cost", type=Path, default=None, metavar="JSON",
+                   help="a 'bench learned-cost --json' result: its seconds a megapixel per "
+                   "film size go on the card, the evaluation's prediction of the field's time")
     from pipeline.bench.cli import add_bench_parser
     from pipeline.eval.cli import add_eval_scene_parser
     from pipeline.plugin.cli import add_render_parser
@@ -178,8 +181,9 @@ def main(argv: list[str] | None = None) -> int:
             command = " ".join(["python -m pipeline ship-checkpoint", "--run", str(args.run),
                                 "--out", str(args.out)]
                                + ([f"--seconds-per-pixel {args.seconds_per_pixel:g}"]
-                                  if args.seconds_per_pixel is not None else []))
-            card = ship(args.run, args.out, command, args.seconds_per_pixel)
+                                  if args.seconds_per_pixel is not None else [])
+                               + ([f"--cost {args.cost}"] if args.cost is not None else []))
+            card = ship(args.run, args.out, command, args.seconds_per_pixel, args.cost)
             print(f"{args.out}: {card['size']['bytes'] / 1e6:.2f} MB, model card "
                   f"{args.out / 'MODEL_CARD.md'}")
             return EXIT_OK

@@ -218,3 +218,28 @@ def test_bench_sdtree_configs_parse():
     got = parse_configs("learned:3, 0.25:0:8:1000,0.5")
     assert got == [Config("learned", 3), Config("0.25", 0, 8, 1000.0), Config("0.5", 3)]
     assert [c.key for c in got] == ["learned:3", "0.25:0:8:1000", "0.5:3"]
+
+
+def test_bench_learned_cost_prints_each_width_against_path(repo_root):
+    r = _cli(repo_root, "bench", "learned-cost", "--scene", "cornell-box", "--widths", "12,20",
+             "--repeats", "1", "--max-depth", "3", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    rows = out["widths"]
+    assert [x["width"] for x in rows] == [12, 20] and [x["pixels"] for x in rows] == [144, 400]
+    for x in rows:
+        parts = [x[k] for k in ("features", "trace", "q", "r", "other")]
+        assert all(p >= 0 for p in parts) and x["trace"] > 0 and x["q"] > 0 and x["r"] > 0
+        assert x["total_s"] == pytest.approx(sum(parts), rel=1e-6)
+        assert x["s_per_mp"] == pytest.approx(x["total_s"] / x["pixels"] * 1e6)
+        assert x["rays_per_px"] > 0 and x["path_spp"] >= x["rays_per_px"]
+        assert x["path_s"] > 0 and x["ratio"] == pytest.approx(x["total_s"] / x["path_s"])
+        assert x["field_bytes_per_px"] > 0 and x["peak_rss_mb"] > 0
+    assert out["ratio"] == rows[-1]["ratio"]
+
+
+@pytest.mark.parametrize("widths", ["12,x", "", "2"])
+def test_bench_learned_cost_bad_widths_are_exit_2(repo_root, widths):
+    r = _cli(repo_root, "bench", "learned-cost", "--scene", "cornell-box", "--widths", widths)
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and "--widths" in r.stderr

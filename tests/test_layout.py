@@ -31,7 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "pipeline"
 
-BOTTOM = ("directions", "jit", "seeds", "errors", "imaging")
+BOTTOM = ("directions", "jit", "seeds", "errors", "imaging", "memory")
 LOWER = BOTTOM + ("storage", "render", "scenes", "manifest", "runner", "networks")
 SAMPLER = ("adaptive",)
 STAGES = ("scenegen", "groundtruth", "train_r", "train_q", "eval", "ours")

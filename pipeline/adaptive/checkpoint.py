@@ -46,6 +46,10 @@ class LearnedCheckpoint:
     feature_spp: int
     max_chain: int
     card: dict[str, Any] = field(default_factory=dict)
+    actions_per_step: int = 4
+    """Algorithm 2's actions per tile per step (``algorithm2.adaptive_sampling``)."""
+    block_stop: float = 0.0
+    """Algorithm 2's per-block stop share of the pixel's irradiance (0: none)."""
 
     @property
     def seconds_per_pixel(self) -> float:
@@ -53,6 +57,19 @@ class LearnedCheckpoint:
         probability, the gate) per film pixel on the machine of the card: a first guess of its
         time before it has run on a scene."""
         return float(self.card.get("seconds_per_pixel", 8e-3))
+
+    def predicted_seconds(self, pixels: int) -> float:
+        """The learned field's time on a film of ``pixels``: the card's measured curve
+        (``bench learned-cost``, seconds a megapixel against film pixels, interpolated in log
+        pixels and held at its ends) where it has one, else ``seconds_per_pixel``."""
+        import numpy as np
+
+        pts = sorted((float(p["pixels"]), float(p["s_per_mp"]))
+                     for p in (self.card.get("cost_curve") or {}).get("points", []))
+        if not pts:
+            return self.seconds_per_pixel * pixels
+        x, y = np.log([p for p, _ in pts]), np.array([s for _, s in pts])
+        return float(np.interp(np.log(max(pixels, 1)), x, y)) * pixels / 1e6
 
 
 @contextmanager
@@ -94,13 +111,16 @@ def load_checkpoint(folder: str | Path | None = None, device: str = "cpu") -> Le
         max_depth, max_spb, max_actions = (int(lim[k]) for k in ("max_depth", "max_spb",
                                                                   "max_actions"))
         stop, initial = float(qmeta["stop_fraction"]), int(qmeta.get("initial_depth", 1))
+        # Checkpoints from before these were stored get the defaults of TrainQConfig.
+        per_step = int(qmeta.get("actions_per_step", 4))
+        block_stop = float(qmeta.get("block_stop", 0.0))
     with _readable(folder / R_FOLDER / "weights.safetensors"):
         rmodel = RModel.load(folder / R_FOLDER, device)
     # The R-network reconstructs only the depths it was trained on (its GT was dense enough).
     if rmodel.meta.get("depths"):
         max_depth = min(max_depth, max(int(d) for d in rmodel.meta["depths"]))
     return LearnedCheckpoint(folder, qmodel, rmodel, Limits(max_depth, max_spb, max_actions),
-                             stop, initial, *render, card)
+                             stop, initial, *render, card, per_step, block_stop)
 
 
 def _task(run: Path, stage: str, name: str) -> Path:
@@ -130,10 +150,26 @@ def _parameters(path: Path) -> int:
         return int(sum(f.get_tensor(k).numel() for k in f.keys()))
 
 
+def cost_curve(bench: str | Path) -> dict[str, Any]:
+    """The card's ``cost_curve`` from a ``bench learned-cost --json`` result file."""
+    bench = Path(bench)
+    try:
+        doc = json.loads(bench.read_text())
+        points = [{"pixels": int(r["pixels"]), "s_per_mp": float(r["s_per_mp"]),
+                   "rays_per_px": float(r["rays_per_px"])} for r in doc["widths"]]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise InputError(f"{bench}: not a 'bench learned-cost --json' result ({e})") from None
+    if not points:
+        raise InputError(f"{bench}: no widths")
+    return {"scene": doc.get("scene"), "threads": doc.get("threads"), "points": points}
+
+
 def ship(run: str | Path, out: str | Path, command: str,
-         seconds_per_pixel: float | None = None) -> dict[str, Any]:
+         seconds_per_pixel: float | None = None, cost: str | Path | None = None
+         ) -> dict[str, Any]:
     """Copy the R- and Q-network of pipeline run ``run`` into checkpoint folder ``out`` with
-    its model card; returns the card."""
+    its model card; ``cost``: a ``bench learned-cost --json`` result whose curve the card
+    keeps (the evaluation's prediction of the field's time). Returns the card."""
     import shutil
 
     import yaml
@@ -189,6 +225,8 @@ def ship(run: str | Path, out: str | Path, command: str,
     }
     if seconds_per_pixel is not None:
         card["seconds_per_pixel"] = float(seconds_per_pixel)
+    if cost is not None:
+        card["cost_curve"] = cost_curve(cost)
     atomic_write_text(out / CARD, json.dumps(card, indent=1, sort_keys=True) + "\n")
     atomic_write_text(out / "MODEL_CARD.md", card_markdown(card))
     return card
@@ -250,4 +288,13 @@ def card_markdown(card: dict[str, Any]) -> str:
                   f"measured when shipped: {card['seconds_per_pixel'] * 1e6:.0f} s per megapixel"
                   " of film (the median of torus, veach-lamp and living-room at 40-48 px wide, "
                   "2-core CPU; each scene then uses its own measured figure).", ""]
+    curve = card.get("cost_curve")
+    if curve:
+        lines += [f"The learned field's cost measured by `bench learned-cost` on "
+                  f"`{curve.get('scene')}` ({curve.get('threads')} threads), what the "
+                  "evaluation predicts it from:", "", "| film pixels | s / MP | rays / px |",
+                  "|---|---|---|"]
+        lines += [f"| {p['pixels']} | {p['s_per_mp']:.0f} | {p['rays_per_px']:.0f} |"
+                  for p in curve["points"]]
+        lines.append("")
     return "\n".join(lines)

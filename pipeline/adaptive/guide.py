@@ -11,7 +11,9 @@ vertex, so it costs what a camera ray costs. The estimate trusts the field; the 
 gate checks the promise against measured probes.
 
 ``learn_field`` runs the whole chain on a scene's film (features, Algorithm 2 or uniform blocks,
-the R-network): what the evaluation's ``ours`` and the ``learned_guiding`` plugin both do.
+the R-network), a few tiles at a time: each batch's states are painted into the field and
+dropped, so the build's working memory does not grow with the film. It is what the evaluation's
+``ours`` and the ``learned_guiding`` plugin both do.
 ``partition_values`` puts any finest-grid field (e.g. the GT) on the same partition: the oracle
 of the learned method.
 """
@@ -39,7 +41,7 @@ class LearnedField:
     depth: int
     """The finest depth: ``values`` has 4^depth x 4^depth cells a pixel."""
     values: np.ndarray
-    """(N, cells) float64 leaf values painted on the finest grid (``Hierarchy.uniform(depth)``
+    """(N, cells) float32 leaf values painted on the finest grid (``Hierarchy.uniform(depth)``
     leaf order), N = film pixels; 0 where invalid."""
     valid: np.ndarray
     """(N,) bool."""
@@ -77,61 +79,91 @@ def leaf_map(state: TileState, depth: int) -> np.ndarray:
     return out
 
 
+class _FieldBuilder:
+    """The arrays of a ``LearnedField`` of a film, painted a tile batch at a time (so the tile
+    states of one batch at most are alive at once)."""
+
+    def __init__(self, ft: FilmTiles, depth: int) -> None:
+        n = ft.width * ft.height
+        self.ft, self.depth = ft, depth
+        self.h = Hierarchy.uniform(depth)
+        m = int(B.blocks_per_axis(depth))
+        self.values = np.zeros((n, self.h.n_leaves), np.float32)
+        self.rgb = np.zeros((n, m, m, 3), np.float32)
+        self.tile_of = np.full(n, -1, np.int64)
+        self.samples = np.zeros(n, np.float32)
+        self.sample_mean = np.zeros((n, 3), np.float32)
+        self.maps: list[np.ndarray | None] = [None] * ft.inputs.tiles
+        self.leaves = np.zeros(ft.inputs.tiles, np.int64)
+
+    def paint(self, states: list[TileState], reconstruction: list[np.ndarray]) -> None:
+        _, hu, hv = self.h.leaves
+        root = int(B.block_key(0, 0, 0))
+        for st, rec in zip(states, reconstruction, strict=True):
+            t = st.tile
+            lmap = leaf_map(st, self.depth)
+            self.maps[t] = lmap
+            self.leaves[t] = st.leaf_keys().size
+            ok = self.ft.film_index[t] >= 0
+            rows = self.ft.film_index[t][ok]
+            clean = np.maximum(np.nan_to_num(rec[ok].astype(np.float32), nan=0.0, posinf=0.0,
+                                             neginf=0.0), 0.0)  # (p, L, 3)
+            self.rgb[rows] = clean[:, lmap]
+            self.values[rows] = (clean @ LUMINANCE.astype(np.float32))[:, lmap[hu, hv]]
+            if root in st.stats:
+                self.sample_mean[rows] = st.stats[root].mean[ok]
+            self.tile_of[rows] = t
+            self.samples[rows] = st.samples[ok]
+
+    def field(self) -> LearnedField:
+        ft, ti = self.ft, self.ft.inputs
+        n = ft.width * ft.height
+        valid = np.zeros(n, bool)
+        valid[ft.film_index[ft.film_index >= 0]] = ti.valid[ft.film_index >= 0]
+        self.values[~valid] = 0.0
+        self.rgb[~valid] = 0.0
+        self.sample_mean[~valid] = 0.0
+        normals = np.tile(np.array([0.0, 0.0, 1.0], np.float32), (n, 1))
+        normals[self.tile_of >= 0] = ti.frames[self.tile_of[self.tile_of >= 0]]
+        m = int(B.blocks_per_axis(self.depth))
+        maps = [np.zeros((m, m), np.int64) if x is None else x for x in self.maps]
+        return LearnedField(self.depth, self.values, valid, normals, maps, self.tile_of,
+                            self.samples, self.leaves, self.rgb, ft.to_film(ti.points),
+                            ft.to_film(ti.normals), self.sample_mean)
+
+
 def learned_field(ft: FilmTiles, states: list[TileState], reconstruction: list[np.ndarray],
                   depth: int) -> LearnedField:
     """The guide of a film from each tile's state and its (P, L, 3) reconstructed leaves."""
-    ti = ft.inputs
-    n = ft.width * ft.height
-    h = Hierarchy.uniform(depth)
-    _, hu, hv = h.leaves
-    values = np.zeros((n, h.n_leaves))
-    maps = []
-    tile_of = np.full(n, -1, np.int64)
-    samples = np.zeros(n)
-    m = int(B.blocks_per_axis(depth))
-    rgb = np.zeros((n, m, m, 3), np.float32)
-    sample_mean = np.zeros((n, 3))
-    root = int(B.block_key(0, 0, 0))
-    for t, (st, rec) in enumerate(zip(states, reconstruction, strict=True)):
-        lmap = leaf_map(st, depth)
-        maps.append(lmap)
-        ok = ft.film_index[t] >= 0
-        rgb[ft.film_index[t][ok]] = np.maximum(np.nan_to_num(
-            rec[ok].astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0), 0.0)[:, lmap]
-        lum = np.maximum(np.nan_to_num(rec.astype(np.float64) @ LUMINANCE, nan=0.0,
-                                       posinf=0.0, neginf=0.0), 0.0)  # (P, L)
-        rows = ft.film_index[t][ok]
-        if root in st.stats:
-            sample_mean[rows] = st.stats[root].mean[ok]
-        values[rows] = lum[ok][:, lmap[hu, hv]]
-        tile_of[rows] = t
-        samples[rows] = st.samples[ok]
-    valid = np.zeros(n, bool)
-    valid[ft.film_index[ft.film_index >= 0]] = ti.valid[ft.film_index >= 0]
-    values[~valid] = 0.0
-    rgb[~valid] = 0.0
-    normals = np.tile(np.array([0.0, 0.0, 1.0], np.float32), (n, 1))
-    normals[tile_of >= 0] = ti.frames[tile_of[tile_of >= 0]]
-    return LearnedField(depth, values, valid, normals, maps, tile_of, samples,
-                        np.array([st.leaf_keys().size for st in states]), rgb,
-                        ft.to_film(ti.points), ft.to_film(ti.normals),
-                        np.where(valid[:, None], sample_mean, 0.0))
+    builder = _FieldBuilder(ft, depth)
+    builder.paint(states, reconstruction)
+    return builder.field()
+
+
+TILE_BATCH = 4
+"""Tiles in flight at once in ``learn_field``: their states (every block's statistics per
+pixel) are the build's working memory, so it is bounded by the batch, not the film (4 or 16
+took the same time on a 256 x 144 film, docs/algorithm2.md)."""
+RAYS_PER_LAUNCH = 1 << 18
+"""Lanes a tracer launch holds at most (a step's requests go in launches of this many)."""
 
 
 def learn_field(mi: Any, scene: Any, ck: Any, max_depth: int, seed: int,
-                uniform_spb: int | None = None, indirect: bool = False
-                ) -> tuple[LearnedField, list[TileState], dict[str, Any]]:
+                uniform_spb: int | None = None, indirect: bool = False,
+                tile_batch: int = TILE_BATCH) -> tuple[LearnedField, dict[str, Any]]:
     """The learned field of ``scene``'s film with checkpoint ``ck``
     (``adaptive.checkpoint.LearnedCheckpoint``): Algorithm 2, or with ``uniform_spb`` uniform
-    depth-1 blocks of that many samples, and the R-network. With ``indirect`` the samples leave
-    out the emission of what they hit first (``render.tracer``): a field of indirect light.
-    Returns the field, the tile states and the time of each part (call after
-    ``init_mitsuba``)."""
+    depth-1 blocks of that many samples, and the R-network, ``tile_batch`` tiles at a time;
+    Algorithm 2's actions a step and block stop are the checkpoint's.
+    With ``indirect`` the samples leave out the emission of what they hit first
+    (``render.tracer``): a field of indirect light. Returns the field and the time of each part
+    (call after ``init_mitsuba``)."""
     from pipeline.adaptive.algorithm2 import adaptive_sampling
     from pipeline.adaptive.film import film_tiles
     from pipeline.adaptive.reconstruct import leaf_values
     from pipeline.adaptive.source import SampleSource
     from pipeline.adaptive.state import initial_states
+    from pipeline.memory import release
     from pipeline.render.tracer import IncidentRadianceTracer
     from pipeline.seeds import uint32_seed
 
@@ -139,22 +171,35 @@ def learn_field(mi: Any, scene: Any, ck: Any, max_depth: int, seed: int,
     ft = film_tiles(mi, scene, ck.tile, ck.feature_spp, uint32_seed(seed, "features"),
                     ck.max_chain)
     t_feat = time.perf_counter() - t0
-    tracer = IncidentRadianceTracer(scene, max(1, max_depth - 1), indirect=indirect)
+    tracer = IncidentRadianceTracer(scene, max(1, max_depth - 1), RAYS_PER_LAUNCH,
+                                    indirect=indirect)
     source = SampleSource(tracer, ft.inputs, uint32_seed(seed, "samples"))
     q0, r0 = ck.qmodel.seconds, ck.rmodel.seconds
-    if uniform_spb is None:
-        res = adaptive_sampling(source, ck.qmodel, ck.limits, ck.initial_depth,
-                                ck.stop_fraction, rmodel=ck.rmodel)
-        states, rec, steps = res.states, res.reconstruction, res.steps
-    else:
-        limits = replace(ck.limits, max_spb=max(ck.limits.max_spb, uniform_spb))
-        states = initial_states(source, limits, 1, uniform_spb)
-        rec, steps = leaf_values(ck.rmodel, ft.inputs, states), 0
-    field = learned_field(ft, states, rec, ck.limits.max_depth)
-    return field, states, {"features_s": t_feat, "trace_s": source.seconds,
-                           "q_s": ck.qmodel.seconds - q0, "r_s": ck.rmodel.seconds - r0,
-                           "steps": steps, "rays": source.rays,
-                           "total_s": time.perf_counter() - t0}
+    builder = _FieldBuilder(ft, ck.limits.max_depth)
+    tiles = [t for t in range(ft.inputs.tiles) if ft.inputs.valid[t].any()]
+    steps = 0
+    for lo in range(0, len(tiles), max(1, int(tile_batch))):
+        batch = tiles[lo:lo + max(1, int(tile_batch))]
+        if uniform_spb is None:
+            res = adaptive_sampling(source, ck.qmodel, ck.limits, ck.initial_depth,
+                                    ck.stop_fraction, batch, rmodel=ck.rmodel,
+                                    actions_per_step=ck.actions_per_step,
+                                    block_stop=ck.block_stop)
+            states, rec = res.states, res.reconstruction
+            steps = max(steps, res.steps)
+        else:
+            limits = replace(ck.limits, max_spb=max(ck.limits.max_spb, uniform_spb))
+            states = initial_states(source, limits, 1, uniform_spb, batch)
+            rec = leaf_values(ck.rmodel, ft.inputs, states)
+        builder.paint(states, rec)
+        del states, rec
+        release()  # the batch's states are gone: give their pages back
+    field = builder.field()
+    return field, {"features_s": t_feat, "trace_s": source.seconds,
+                   "q_s": ck.qmodel.seconds - q0, "r_s": ck.rmodel.seconds - r0,
+                   "steps": steps, "rays": source.rays, "tile_batch": int(tile_batch),
+                   "actions_per_step": ck.actions_per_step, "block_stop": ck.block_stop,
+                   "total_s": time.perf_counter() - t0}
 
 
 def partition_values(field: LearnedField, fine: np.ndarray) -> np.ndarray:

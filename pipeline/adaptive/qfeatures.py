@@ -58,6 +58,25 @@ def tile_geometry(tiles: TileInputs, state: TileState, norm: Normalization) -> n
     return (g * state.valid.reshape(h, h)).astype(np.float32)
 
 
+def block_maps(blocks: Sequence[tuple[TileState, int]], size: int) -> np.ndarray:
+    """(B, 10, H, W) the block's own channels (R^j, H^j, R^parent(j)) of (state, leaf key)
+    pairs: what differs between the blocks of one tile."""
+    out = np.zeros((len(blocks), CHANNELS - G_CHANNELS, size, size), np.float32)
+    scales: dict[int, float] = {}
+    for b, (st, key) in enumerate(blocks):
+        if id(st) not in scales:
+            scales[id(st)] = tile_scale(st)
+        s = scales[id(st)]
+        own = st.stats[key]
+        hier = np.stack([np.log1p(own.drawn),
+                         np.full(st.pixels, st.max_depth_inside(key) / st.limits.max_depth)], 1)
+        par = st.parent_stats(key)
+        maps = np.concatenate([_radiance(own, s), hier, _radiance(par, s)], 1)  # (P, 10)
+        maps *= st.valid[:, None]
+        out[b] = maps.T.reshape(-1, size, size)
+    return out
+
+
 def block_features(tiles: TileInputs, blocks: Sequence[tuple[TileState, int]],
                    norm: Normalization, geometry: dict[int, np.ndarray] | None = None
                    ) -> torch.Tensor:
@@ -66,16 +85,9 @@ def block_features(tiles: TileInputs, blocks: Sequence[tuple[TileState, int]],
     geometry = {} if geometry is None else geometry
     h = tiles.size
     out = np.zeros((len(blocks), CHANNELS, h, h), np.float32)
-    for b, (st, key) in enumerate(blocks):
+    for b, (st, _) in enumerate(blocks):
         if id(st) not in geometry:
             geometry[id(st)] = tile_geometry(tiles, st, norm)
-        s = tile_scale(st)
-        own = st.stats[key]
-        hier = np.stack([np.log1p(own.drawn),
-                         np.full(st.pixels, st.max_depth_inside(key) / st.limits.max_depth)], 1)
-        par = st.parent_stats(key)
-        maps = np.concatenate([_radiance(own, s), hier, _radiance(par, s)], 1)  # (P, 10)
-        maps *= st.valid[:, None]
         out[b, :G_CHANNELS] = geometry[id(st)]
-        out[b, G_CHANNELS:] = maps.T.reshape(-1, h, h)
+    out[:, G_CHANNELS:] = block_maps(blocks, h)
     return torch.from_numpy(out)

@@ -6,7 +6,7 @@ trained (``networks.RadianceReconstructor``): the radiance gradients come from t
 samples (the image gradient of each pixel's mean over the square), each value is multiplied by
 the child's fraction above the pixel's surface, then refined as the checkpoint stores (its blend
 head, or its prior toward the samples). Any number of nodes of any tiles go in one call
-(``max_batch`` at a time). A whole hierarchy is its internal nodes' children: ``leaf_values``.
+(``max_batch`` at a time). A whole hierarchy is its leaves' parents' children: ``leaf_values``.
 """
 
 from __future__ import annotations
@@ -90,8 +90,13 @@ def _node_inputs(tiles: TileInputs, state: TileState, key: int
     stats = stats.transpose(1, 2, 0).reshape(16, 5, h, h)  # (16, 5, H, W)
     d, iu, iv = B.unpack_key(key)
     cd, cu, cv = B.children(d, iu, iv)
-    normal = tiles.local_normals[state.tile].transpose(1, 2, 0)  # (H, W, 3)
-    cover = covered_fraction(normal, cd, cu, cv).transpose(2, 0, 1)  # (16, H, W)
+    normal = tiles.local_normals[state.tile].transpose(1, 2, 0).reshape(-1, 3)  # (P, 3)
+    # A pixel facing along its tile's normal covers every block: only the others are computed.
+    tilted = normal[:, 2] < 1.0 - 1e-6
+    cover = np.ones((normal.shape[0], 16), np.float32)
+    if tilted.any():
+        cover[tilted] = covered_fraction(normal[tilted], cd, cu, cv)
+    cover = cover.T.reshape(16, h, h)
     g = tiles.g[state.tile].copy()
     g[GRADIENTS] = radiance_gradients(state, h, tiles.film_width)
     valid = np.asarray(state.valid, bool).reshape(h, h)
@@ -100,7 +105,7 @@ def _node_inputs(tiles: TileInputs, state: TileState, key: int
 
 @torch.no_grad()
 def reconstruct_nodes(model: RModel, tiles: TileInputs,
-                      nodes: Sequence[tuple[TileState, int]], max_batch: int = 64
+                      nodes: Sequence[tuple[TileState, int]], max_batch: int = 16
                       ) -> list[np.ndarray]:
     """Per (state, internal block key): the (P, 16, 3) float64 reconstructed children, in slot
     order (module docstring)."""
@@ -139,12 +144,17 @@ def reconstruct_nodes(model: RModel, tiles: TileInputs,
 
 
 def leaf_values(model: RModel, tiles: TileInputs, states: Sequence[TileState],
-                max_batch: int = 64) -> list[np.ndarray]:
+                max_batch: int = 16) -> list[np.ndarray]:
     """Per state: (P, L, 3) reconstructed values of its leaves, in canonical leaf order."""
     nodes, owners = [], []
     for si, st in enumerate(states):
-        for d, iu, iv in zip(*st.hierarchy.internal, strict=True):
-            nodes.append((st, int(B.block_key(d, iu, iv))))
+        # Only the parents of leaves: a node whose 16 children are all internal would be
+        # reconstructed for nothing.
+        d, iu, iv = st.hierarchy.leaves
+        keep = d > 0
+        pd, pu, pv = B.parent(d[keep], iu[keep], iv[keep])
+        for k in np.unique(B.block_key(pd, pu, pv)).tolist():
+            nodes.append((st, int(k)))
             owners.append(si)
     recs = reconstruct_nodes(model, tiles, nodes, max_batch)
     values: list[dict[int, np.ndarray]] = [{} for _ in states]

@@ -6,8 +6,10 @@ request, pixel, sample). Directions live in the tile's frame; a direction below 
 surface carries zero radiance and is not traced (as in the GT and the training buffers). Nothing
 is drawn from a stored pool: at render time there is none, and training runs this same code.
 
-Call ``k`` of a source with seed ``s`` uses the sampler seed ``uint32_seed(s, "adaptive", k)``:
-the same sequence of requests gives the same samples.
+Call ``k`` of a source with seed ``s`` uses the sampler seed ``uint32_seed(s, "adaptive", k,
+rays so far)`` for its first batch of lanes and adds the batch index for the others: the same
+sequence of requests gives the same samples. A call returns per-pixel sums (``Sums``), reduced
+batch by batch, not the samples.
 """
 
 from __future__ import annotations
@@ -37,6 +39,20 @@ class Request:
     """Samples per pixel."""
 
 
+@dataclass(frozen=True)
+class Sums:
+    """What a request's samples add to its block, per pixel of the tile (P)."""
+
+    sum: np.ndarray
+    """(P, 3) float64 sum of the radiance of the samples drawn."""
+    sq: np.ndarray
+    """(P, 3) float64 sum of its squares."""
+    traced: np.ndarray
+    """(P,) samples above the pixel's surface (traced)."""
+    drawn: np.ndarray
+    """(P,) samples drawn (``n`` at the pixels asked for, 0 elsewhere)."""
+
+
 class SampleSource:
     """Traces requests at the first vertices of ``tiles`` (call after ``init_mitsuba``)."""
 
@@ -46,51 +62,78 @@ class SampleSource:
         self.rays = 0
         self.seconds = 0.0
 
-    def trace(self, requests: list[Request]) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Per request: (radiance (P, n, 3) float32, active (P, n) bool); zeros at pixels not
-        asked for and below their surface."""
+    def trace(self, requests: list[Request]) -> list[Sums]:
+        """Per request: the sums of its new samples (zeros at pixels not asked for and below
+        their surface). The lanes (request, pixel, sample) are made and traced
+        ``tracer.rays_per_batch`` at a time and reduced into per-pixel sums as they come, so a
+        step's memory does not grow with its samples."""
         t0 = time.perf_counter()
         tiles = self.tiles
-        p = tiles.pixels
-        lane_tile, lane_pix, lane_u0, lane_v0, lane_size, sizes = [], [], [], [], [], []
+        pix_of, starts = [], [0]
         for r in requests:
-            pix = np.flatnonzero(r.pixels & tiles.valid[r.tile])
-            sizes.append((pix, r.n))
-            u0, _, v0, _ = B.block_bounds(r.depth, r.iu, r.iv)
-            m = len(pix) * r.n
-            lane_tile.append(np.full(m, r.tile, np.int64))
-            lane_pix.append(np.repeat(pix, r.n))
-            lane_u0.append(np.full(m, float(u0)))
-            lane_v0.append(np.full(m, float(v0)))
-            lane_size.append(np.full(m, float(np.ldexp(1.0, -2 * r.depth))))
-        total = int(sum(len(x) for x in lane_tile))
-        rad = np.zeros((total, 3), np.float32)
-        act = np.zeros(total, bool)
-        if total:
-            t = np.concatenate(lane_tile)
-            px = np.concatenate(lane_pix)
-            u0, v0, size = (np.concatenate(a) for a in (lane_u0, lane_v0, lane_size))
-            step = self.tracer.rays_per_batch
-            for start in range(0, total, step):
-                sl = slice(start, min(start + step, total))
-                rad[sl], act[sl] = self._trace(tiles.points[t[sl], px[sl]],
-                                               tiles.normals[t[sl], px[sl]], tiles.frames[t[sl]],
-                                               u0[sl], v0[sl], size[sl])
+            pix_of.append(np.flatnonzero(r.pixels & tiles.valid[r.tile]))
+            starts.append(starts[-1] + len(pix_of[-1]))
+        slots = starts[-1]
+        acc = np.zeros((7, slots))  # sum RGB, squares RGB, traced
+        step = self.tracer.rays_per_batch
+        parts: list[tuple[int, int, int]] = []  # (request, first lane, end lane)
+        held, batch = 0, 0
+        for i, r in enumerate(requests):
+            lanes, lo = len(pix_of[i]) * r.n, 0
+            while lo < lanes:
+                hi = min(lanes, lo + step - held)
+                parts.append((i, lo, hi))
+                held += hi - lo
+                lo = hi
+                if held == step:
+                    self._batch(requests, pix_of, starts, parts, acc, batch)
+                    parts, held, batch = [], 0, batch + 1
+        if parts:
+            self._batch(requests, pix_of, starts, parts, acc, batch)
+        traced = int(acc[6].sum())
         self.calls += 1
-        self.rays += int(act.sum())
-        out, at = [], 0
-        for (pix, n) in sizes:
-            r3 = np.zeros((p, n, 3), np.float32)
-            a2 = np.zeros((p, n), bool)
-            m = len(pix) * n
-            r3[pix] = rad[at:at + m].reshape(len(pix), n, 3)
-            a2[pix] = act[at:at + m].reshape(len(pix), n)
-            at += m
-            out.append((r3, a2))
+        self.rays += traced
+        out = []
+        p = tiles.pixels
+        for i, r in enumerate(requests):
+            pix, sl = pix_of[i], slice(starts[i], starts[i + 1])
+            sm, sq = np.zeros((p, 3)), np.zeros((p, 3))
+            tr, dn = np.zeros(p), np.zeros(p)
+            sm[pix], sq[pix], tr[pix] = acc[0:3, sl].T, acc[3:6, sl].T, acc[6, sl]
+            dn[pix] = r.n
+            out.append(Sums(sm, sq, tr, dn))
         self.seconds += time.perf_counter() - t0
         return out
 
-    def _trace(self, points, normals, frames, u0, v0, size) -> tuple[np.ndarray, np.ndarray]:
+    def _batch(self, requests: list[Request], pix_of: list[np.ndarray], starts: list[int],
+               parts: list[tuple[int, int, int]], acc: np.ndarray, batch: int) -> None:
+        """Trace the lanes ``parts`` (one batch) and add them into ``acc``."""
+        tiles = self.tiles
+        lt, lp, ls, lu, lv, lz = [], [], [], [], [], []
+        for i, lo, hi in parts:
+            r = requests[i]
+            k = np.arange(lo, hi) // r.n  # the lane's pixel among the request's
+            u0, _, v0, _ = B.block_bounds(r.depth, r.iu, r.iv)
+            m = hi - lo
+            lt.append(np.full(m, r.tile, np.int64))
+            lp.append(pix_of[i][k])
+            ls.append(starts[i] + k)
+            lu.append(np.full(m, float(u0)))
+            lv.append(np.full(m, float(v0)))
+            lz.append(np.full(m, float(np.ldexp(1.0, -2 * r.depth))))
+        t, px, slot = (np.concatenate(a) for a in (lt, lp, ls))
+        rad, act = self._trace(tiles.points[t, px], tiles.normals[t, px], tiles.frames[t],
+                               np.concatenate(lu), np.concatenate(lv), np.concatenate(lz),
+                               batch)
+        x = rad.astype(np.float64)
+        n = acc.shape[1]
+        for c in range(3):
+            acc[c] += np.bincount(slot, weights=x[:, c], minlength=n)
+            acc[3 + c] += np.bincount(slot, weights=x[:, c] * x[:, c], minlength=n)
+        acc[6] += np.bincount(slot, weights=act.astype(np.float64), minlength=n)
+
+    def _trace(self, points, normals, frames, u0, v0, size, batch: int = 0
+               ) -> tuple[np.ndarray, np.ndarray]:
         dr, mi = self.tracer._dr, self.tracer._mi
 
         def vec(a, cls):
@@ -103,9 +146,10 @@ class SampleSource:
         frame = mi.Frame3f(vec(frames, mi.Vector3f))
         sampler = self.tracer.sampler
         # An opaque seed, and aligned inputs (``aligned``): either would otherwise compile a
-        # new kernel on every call.
+        # new kernel on every call. Each batch of a call has its own seed.
         sampler.seed(dr.opaque(mi.UInt32, uint32_seed(self.seed, "adaptive", self.calls,
-                                                      self.rays)), n)
+                                                      self.rays, *((batch,) if batch else ()))),
+                     n)
         xi = sampler.next_2d()
         bs = mi.Float(aligned(size))
         u = dr.fma(xi.x, bs, mi.Float(aligned(u0)))

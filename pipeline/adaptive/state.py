@@ -28,11 +28,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.adaptive.source import Request, SampleSource
+from pipeline.adaptive.source import Request, SampleSource, Sums
 from pipeline.directions import blocks as B
 from pipeline.directions.hierarchy import Hierarchy
+from pipeline.imaging import LUMINANCE
 
 RESAMPLE, REFINE = 0, 1
+BLOCK_STOP_SAMPLES = 4
+"""The samples a block holds at a pixel before ``block_stop`` may stop it there."""
 ACTIONS = ("resample", "refine")
 
 
@@ -68,6 +71,9 @@ class TileState:
         self.tile, self.pixels, self.limits = tile, pixels, limits
         self.valid = np.asarray(valid, bool)
         self.live = self.valid.copy()
+        self.block_stop = 0.0
+        """A block gets no new samples at a pixel whose estimated irradiance it carries less
+        than this share of (``share``; 0: none)."""
         self.hierarchy = Hierarchy()
         self.spb: dict[int, int] = {}
         self._sum: dict[int, np.ndarray] = {}
@@ -114,25 +120,42 @@ class TileState:
         return Stats(np.stack([k.mean for k in kids], 1), np.stack([k.var for k in kids], 1),
                      np.stack([k.count for k in kids], 1), np.stack([k.drawn for k in kids], 1))
 
+    def share(self, key: int) -> np.ndarray:
+        """(P,) the share of each pixel's estimated irradiance block ``key`` carries: its mean
+        luminance times its area over the whole square's (directions are uniform over the
+        square, so area-weighted means are irradiance up to pi)."""
+        lum = LUMINANCE
+        d = int(B.unpack_key(key)[0])
+        own = np.maximum(self.stats[key].mean @ lum, 0.0) * float(B.block_area(d))
+        root = np.maximum(self.stats[0].mean @ lum, 0.0)
+        return np.where(root > 0, own / np.maximum(root, 1e-300), 1.0)
+
+    def wants(self, key: int) -> np.ndarray:
+        """(P,) bool: the pixels where block ``key`` gets new samples: live, and (with
+        ``block_stop``) carrying at least that share of the pixel's irradiance."""
+        if self.block_stop <= 0:
+            return self.live.copy()
+        # A block is judged on at least BLOCK_STOP_SAMPLES samples: one sample that missed a
+        # small light says 0, and a rule on that alone would never look there again.
+        young = self.stats[key].drawn < BLOCK_STOP_SAMPLES
+        return self.live & (young | (self.share(key) >= self.block_stop))
+
     def max_depth_inside(self, key: int) -> int:
         return self.hierarchy.max_depth_inside(*(int(x) for x in B.unpack_key(key)))
 
     # updates -----------------------------------------------------------------------------------
-    def _add(self, key: int, radiance: np.ndarray, active: np.ndarray, pixels: np.ndarray
-             ) -> None:
-        x = radiance.astype(np.float64)
-        n = pixels.astype(np.float64) * radiance.shape[1]
+    def _add(self, key: int, sums: Sums) -> None:
         if key not in self._sum:
             self._sum[key] = np.zeros((self.pixels, 3))
             self._sq[key] = np.zeros((self.pixels, 3))
             self._drawn[key] = np.zeros(self.pixels)
             self._count[key] = np.zeros(self.pixels)
         # New arrays, never in place: copies of a state share the arrays of its blocks.
-        self._sum[key] = self._sum[key] + x.sum(1)
-        self._sq[key] = self._sq[key] + (x * x).sum(1)
-        self._drawn[key] = self._drawn[key] + n
-        self._count[key] = self._count[key] + active.sum(1)
-        self.samples = self.samples + n
+        self._sum[key] = self._sum[key] + sums.sum
+        self._sq[key] = self._sq[key] + sums.sq
+        self._drawn[key] = self._drawn[key] + sums.drawn
+        self._count[key] = self._count[key] + sums.traced
+        self.samples = self.samples + sums.drawn
 
     def _leaf_stats(self, key: int) -> Stats:
         s, q, n, c = self._sum[key], self._sq[key], self._drawn[key], self._count[key]
@@ -194,8 +217,8 @@ def initial_states(source: SampleSource, limits: Limits, depth: int = 1,
             requests.append(Request(t, d, iu, iv, st.live, s))
             where.append((st, k))
         states.append(st)
-    for (st, k), (rad, act) in zip(where, source.trace(requests), strict=True):
-        st._add(k, rad, act, st.live)
+    for (st, k), sums in zip(where, source.trace(requests), strict=True):
+        st._add(k, sums)
         st._set_leaf(k)
     for st in states:
         st.refresh()
@@ -214,20 +237,22 @@ def perform(actions: Sequence[tuple[TileState, int, int]], source: SampleSource)
             if not ok_resample:
                 raise ValueError(f"tile {st.tile}: block {(d, iu, iv)} has {s} samples per "
                                  f"block; doubling passes the limit {st.limits.max_spb}")
-            requests.append(Request(st.tile, d, iu, iv, st.live.copy(), s))
-            where.append((st, key))
+            mask = st.wants(key)
+            requests.append(Request(st.tile, d, iu, iv, mask, s))
+            where.append((st, key, mask))
         elif action == REFINE:
             if not ok_refine:
                 raise ValueError(f"tile {st.tile}: block {(d, iu, iv)} is at the maximum depth "
                                  f"{st.limits.max_depth}")
             parent = st.stats[key]
+            mask = st.wants(key)
             st.hierarchy.refine(d, iu, iv)
             for ck in _child_keys(key).tolist():
                 cd, cu, cv = (int(x) for x in B.unpack_key(ck))
                 st.spb[ck] = s
                 st._prior[ck] = (parent.mean, parent.var)
-                requests.append(Request(st.tile, cd, cu, cv, st.live.copy(), s))
-                where.append((st, ck))
+                requests.append(Request(st.tile, cd, cu, cv, mask, s))
+                where.append((st, ck, mask))
             for dct in (st._sum, st._sq, st._drawn, st._count, st._prior):
                 dct.pop(key, None)
             del st.spb[key]
@@ -235,8 +260,8 @@ def perform(actions: Sequence[tuple[TileState, int, int]], source: SampleSource)
             raise ValueError(f"unknown action {action!r}")
         st.actions += 1
         st.history.append((key, action))
-    for (st, k), (rad, act) in zip(where, source.trace(requests), strict=True):
-        st._add(k, rad, act, st.live & st.valid)
+    for (st, k, _), sums in zip(where, source.trace(requests), strict=True):
+        st._add(k, sums)
         st._set_leaf(k)
     for st, key, action in actions:
         if action == RESAMPLE:

@@ -164,6 +164,40 @@ def _bench_adaptive(args: argparse.Namespace) -> int:
                             f"{r['seconds_per_megapixel']['total']:.0f} s/MP")
 
 
+def _bench_learned_cost(args: argparse.Namespace) -> int:
+    from pipeline.bench.learned_cost import bench_learned_cost
+    from pipeline.errors import InputError
+
+    try:
+        widths = [int(w) for w in args.widths.split(",") if w.strip()]
+    except ValueError:
+        raise InputError(f"--widths {args.widths!r}: expected widths like 64,128,256") from None
+    if not widths or min(widths) < 4:
+        raise InputError(f"--widths {args.widths!r}: expected widths of at least 4 pixels")
+    r = bench_learned_cost(args.scene, widths, checkpoint=args.checkpoint,
+                           max_depth=args.max_depth, repeats=args.repeats, seed=args.seed,
+                           variant=args.variant, actions_per_step=args.actions_per_step,
+                           block_stop=args.block_stop, tile_batch=args.tile_batch)
+    line = "; ".join(f"{x['width']} px: {x['s_per_mp']:.0f} s/MP, {x['rays_per_px']:.0f} rays/px,"
+                     f" {x['bytes_per_px'] or 0:.0f} B/px, "
+                     + ("no path" if x["ratio"] is None else f"{x['ratio']:.2f}x path")
+                     for x in r["widths"])
+    return _report(args, r, f"{r['scene']}: {line}")
+
+
+def _bench_fig10(args: argparse.Namespace) -> int:
+    from pipeline.bench.fig10 import bench_fig10
+
+    r = bench_fig10(args.run, actions_per_step=args.actions_per_step,
+                    block_stop=args.block_stop, salt=args.salt)
+    f, st = r["fig10"], r["stored"]
+    line = (f"{r['run']}: adaptive/best field error {f['ratio'].get('field_error', 0):.3f} "
+            f"(stored {(st['ratio'] or {}).get('field_error', 0):.3f}), second moment "
+            f"{f['ratio'].get('second_moment', 0):.3f} "
+            f"(stored {(st['ratio'] or {}).get('second_moment', 0):.3f})")
+    return _report(args, r, line)
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", required=True, help="Mitsuba 3 XML file or 'cornell-box'")
     p.add_argument("--max-depth", type=int, default=8, help="path depth for both (default 8)")
@@ -326,3 +360,42 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
                     help="the Q-network after Algorithm 1 (default) or after the pre-training")
     ad.add_argument("--json", action="store_true", help="print the result as JSON")
     ad.set_defaults(bench_func=_bench_adaptive)
+    lc = bsub.add_parser(
+        "learned-cost", help="the learned field's cost per film width against Mitsuba's path",
+        description="Builds the learned field (features, Algorithm 2, the R-network) of --scene "
+                    "at each of --widths with a checkpoint and renders Mitsuba's path at the "
+                    "same rays a pixel on the same film in the same run: seconds per part, "
+                    "per megapixel, peak memory per pixel, and 'ratio' (the field over path "
+                    "at the largest width).")
+    lc.add_argument("--scene", required=True, help="Mitsuba 3 XML, legacy 0.6 XML or USD")
+    lc.add_argument("--widths", default="64,128,256,512", help="film widths, comma-separated "
+                    "(default %(default)s)")
+    lc.add_argument("--checkpoint", default=None, help="a checkpoint folder (default: the "
+                    "shipped pipeline/models/cpu)")
+    lc.add_argument("--max-depth", type=int, default=8, help="path depth (default 8)")
+    lc.add_argument("--actions-per-step", type=int, default=None, help="Algorithm 2's actions "
+                    "per tile per step (default: the checkpoint's)")
+    lc.add_argument("--block-stop", type=float, default=None, help="Algorithm 2's per-block "
+                    "stop share (default: the checkpoint's)")
+    lc.add_argument("--tile-batch", type=int, default=None, help="tiles in flight at once "
+                    "(default 4)")
+    lc.add_argument("--repeats", type=int, default=3, help="timed path renders (default 3; 0: "
+                    "no path render, a memory check)")
+    lc.add_argument("--seed", type=int, default=0)
+    lc.add_argument("--variant", default="llvm_ad_rgb", choices=("llvm_ad_rgb", "cuda_ad_rgb"))
+    lc.add_argument("--json", action="store_true", help="print the result as JSON")
+    lc.set_defaults(bench_func=_bench_learned_cost)
+    f10 = bsub.add_parser(
+        "fig10", help="train_q's Fig. 10 on a finished run's test split, rerun with this code",
+        description="Reruns Algorithm 2 against the uniform and greedy partitions on the test "
+                    "crops of a finished run (its Q-network, R-network, crops and seeds) and "
+                    "prints the scores beside the ones the run stored.")
+    f10.add_argument("--run", required=True, help="a pipeline run folder (runs/<name>)")
+    f10.add_argument("--actions-per-step", type=int, default=1, help="actions per tile per "
+                     "step (default 1, the paper's rule)")
+    f10.add_argument("--block-stop", type=float, default=0.0, help="per-block stop share of "
+                     "the pixel's irradiance (default 0: none; paper 2e-4)")
+    f10.add_argument("--salt", default="", help="draw the samples with other seeds (the "
+                     "noise of the comparison)")
+    f10.add_argument("--json", action="store_true", help="print the result as JSON")
+    f10.set_defaults(bench_func=_bench_fig10)

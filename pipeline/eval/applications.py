@@ -191,8 +191,8 @@ class FieldApplication(Method):
                                      "learned_field_vs_gt": field_error(field, gt)}
         else:
             t_start = time.perf_counter()
-            field, _, times = learn_field(ec.mi, ec.scene, ec.learned(), ec.max_depth, seed,
-                                          indirect=self.indirect)
+            field, times = learn_field(ec.mi, ec.scene, ec.learned(), ec.max_depth, seed,
+                                       indirect=self.indirect)
             ec.shared.setdefault(self._key, field)
             grid = field.rgb
             extra = {"learned": times}

@@ -49,13 +49,11 @@ MIS with the BSDF at alpha <= 0.5 is at most twice BSDF sampling's variance wher
 
 def learned_run(ec: EvalContext, seed: int, uniform_spb: int | None = None) -> dict[str, Any]:
     """Algorithm 2 (or, with ``uniform_spb``, uniform depth-1 blocks) and the R-network on the
-    film (``adaptive.guide.learn_field``): the ``LearnedField``, the tile states and the time of
-    each part."""
+    film (``adaptive.guide.learn_field``): the ``LearnedField`` and the time of each part."""
     from pipeline.adaptive.guide import learn_field
 
-    field, states, times = learn_field(ec.mi, ec.scene, ec.learned(), ec.max_depth, seed,
-                                       uniform_spb)
-    return {"field": field, "states": states, "times": times}
+    field, times = learn_field(ec.mi, ec.scene, ec.learned(), ec.max_depth, seed, uniform_spb)
+    return {"field": field, "times": times}
 
 
 def field_guide(ec: EvalContext, field: Any, values: np.ndarray, alpha: Any, seed: int,
@@ -126,9 +124,11 @@ class Ours(Method):
 
     def _predicted_s(self, ec: EvalContext) -> float:
         ck = ec.learned()
-        per_pixel = ec.shared.get(f"{self.name}:seconds_per_pixel", ck.seconds_per_pixel)
         w, h = ec.size
-        return per_pixel * w * h
+        measured = ec.shared.get(f"{self.name}:seconds_per_pixel")
+        # This scene's own last run, once there is one; before it, the card's measured curve
+        # (its compiles paid once a process, as here).
+        return measured * w * h if measured is not None else ck.predicted_seconds(w * h)
 
     def run(self, ec: EvalContext, budget_s: float, seed: int, on_round=None) -> BudgetRun:
         t_start = time.perf_counter()

@@ -629,6 +629,16 @@ class TrainQConfig(Section):
     stop_fraction: float = Field(2e-4, ge=0, description="Algorithm 2's per-pixel stop: a "
                                  "pixel gets no more samples once its best action is worth "
                                  "less than this (relative squared error; paper: 0.02 %).")
+    actions_per_step: int = Field(4, ge=1, description="Algorithm 2's actions per tile per "
+                                  "step, on distinct leaves, valued by the last step's "
+                                  "Q-values (1: the paper's one action; more: fewer tracer "
+                                  "launches). Stored with the Q-network; the render uses it.")
+    block_stop: float = Field(0.0, ge=0, lt=1, description="Algorithm 2's per-block stop: a "
+                              "block (with at least 4 samples) gets no new samples at a pixel "
+                              "whose estimated irradiance it carries less than this share of "
+                              "(the paper's 0.02 % is 2e-4; 0: none, the default: it lowers "
+                              "the samples to about 380 a pixel but raises the guiding "
+                              "second moment, docs/algorithm2.md). Stored with the Q-network.")
     checkpoint_every: int = Field(200, ge=1, description="Steps between checkpoints.")
     log_every: int = Field(20, ge=1, description="Steps between TensorBoard scalars.")
     threads: int | None = Field(None, ge=1, description="torch CPU threads (None: the "

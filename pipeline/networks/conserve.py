@@ -140,10 +140,13 @@ class IntegralKernel(nn.Module):
         logits = -band[:, -1:] * self.spatial.to(g)[None, :, None, None]  # (B, K^2, H, W)
         if self.channels:
             x = g[:, self.channels]
-            xu = F.unfold(x, self.size, padding=self.size // 2).view(b, len(self.channels), k2,
-                                                                     h, w)
-            d2 = (xu - x[:, :, None]) ** 2
-            logits = logits - torch.einsum("bfkhw,bfhw->bkhw", d2, band[:, :-1])
+            r = self.size // 2
+            xp = F.pad(x, (r, r, r, r))
+            a = band[:, :-1]
+            # One shifted window at a time: the (B, F, K^2, H, W) differences are never held.
+            feat = torch.stack([(a * (xp[:, :, dy:dy + h, dx:dx + w] - x) ** 2).sum(1)
+                                for dy, dx in (divmod(k, self.size) for k in range(k2))], 1)
+            logits = logits - feat
         return logits
 
 
@@ -180,10 +183,18 @@ def mix(values: torch.Tensor, wts: torch.Tensor, ok: torch.Tensor, size: int) ->
     """(B, C, H, W) ``sum_k w_ik v_k`` of the lenders' ``values`` (B, C, H, W); the pixel's own
     term is its own value whether it may lend or not."""
     b, c, h, w = values.shape
-    v = torch.where(ok[:, None], values, 0.0)
-    vu = F.unfold(v, size, padding=size // 2).view(b, c, size * size, h, w)
+    r = size // 2
+    v = F.pad(torch.where(ok[:, None], values, 0.0), (r, r, r, r))
     centre = size * size // 2
-    return (wts[:, None] * vu).sum(2) + wts[:, None, centre] * (values - vu[:, :, centre])
+    # A sum of shifted windows, not an unfolded (B, C, K^2, H, W) copy: the same terms in the
+    # same order, without the K^2-times larger intermediate.
+    out = wts[:, None, centre] * values
+    for k in range(size * size):
+        if k == centre:
+            continue
+        dy, dx = divmod(k, size)
+        out = out + wts[:, None, k] * v[:, :, dy:dy + h, dx:dx + w]
+    return out
 
 
 def _integral(p: torch.Tensor, cover: torch.Tensor, wts: torch.Tensor, ok: torch.Tensor,

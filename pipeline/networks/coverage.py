@@ -38,11 +38,18 @@ def covered_fraction(normal: np.ndarray, depth, iu, iv, azimuths: int = AZIMUTHS
     phi = 2.0 * np.pi * (v0[..., None] + (v1 - v0)[..., None] * k)  # (..., B, A)
     nx, ny, nz = (n[..., i, None, None] for i in range(3))
     a = nx * np.cos(phi) + ny * np.sin(phi)
-    beta = np.arctan2(a, np.broadcast_to(nz, a.shape))
-    t_lo = np.clip(beta - np.pi / 2, 0.0, np.pi / 2)
-    t_hi = np.clip(beta + np.pi / 2, 0.0, np.pi / 2)
-    lo = np.maximum(np.sin(t_lo) ** 2, u0[..., None])
-    hi = np.minimum(np.sin(t_hi) ** 2, u1[..., None])
+    # The interval |t - beta| < pi / 2 clipped to [0, pi / 2], in u = sin^2 t, without the
+    # angles: where it is cut, its end is at sin^2 = cos^2 beta = nz^2 / (a^2 + nz^2); the
+    # lower end is cut for beta >= pi / 2 (a >= 0 > nz), the upper one for beta < 0 (a < 0), and
+    # there is nothing left for beta < -pi / 2 (a < 0, nz < 0).
+    nz2 = np.broadcast_to(nz * nz, a.shape)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c2 = np.where(a * a + nz2 > 0, nz2 / (a * a + nz2), 1.0)
+    neg_z = np.broadcast_to(nz < 0, a.shape)
+    s_lo = np.where((a >= 0) & neg_z, c2, 0.0)
+    s_hi = np.where(a >= 0, 1.0, np.where(neg_z, 0.0, c2))
+    lo = np.maximum(s_lo, u0[..., None])
+    hi = np.minimum(s_hi, u1[..., None])
     frac = (np.maximum(hi - lo, 0.0) / (u1 - u0)[..., None]).mean(-1)
     degenerate = (np.abs(n).sum(-1) == 0)[..., None]
     return np.where(degenerate, 1.0, np.clip(frac, 0.0, 1.0)).astype(np.float32)

@@ -73,7 +73,7 @@ def _plugin_class() -> type:
             t0 = time.perf_counter()
             ck = load_checkpoint(self.checkpoint)
             depth = self.max_depth if self.max_depth > 0 else 64
-            field, _, times = learn_field(mi, scene, ck, depth, self.seed)
+            field, times = learn_field(mi, scene, ck, depth, self.seed)
             alpha = field_alpha(mi, scene, field.values, field.depth, field.normals,
                                 field.valid, self.alpha_max, uint32_seed(self.seed, "alpha"),
                                 max_chain=ck.max_chain)

@@ -84,11 +84,14 @@ def ranking(pred: np.ndarray, ex: dict[str, np.ndarray]) -> dict[str, Any]:
 
 
 def compare_partitions(env, qmodel: QModel, stop_fraction: float, initial_depth: int = 1,
-                       alpha_max: float = 0.8) -> tuple[dict[str, PartitionScore], Any]:
-    """Fig. 10 on one environment's tiles: the partitions' scores and Algorithm 2's result."""
+                       alpha_max: float = 0.8, actions_per_step: int = 1,
+                       block_stop: float = 0.0) -> tuple[dict[str, PartitionScore], Any]:
+    """Fig. 10 on one environment's tiles: the partitions' scores and Algorithm 2's result
+    (``actions_per_step`` and ``block_stop`` as ``adaptive_sampling`` takes them)."""
     tiles = [t for t in range(env.tiles.tiles) if env.tiles.valid[t].any()]
     res = adaptive_sampling(env.source, qmodel, env.limits, initial_depth, stop_fraction, tiles,
-                            rmodel=env.rmodel)
+                            rmodel=env.rmodel, actions_per_step=actions_per_step,
+                            block_stop=block_stop)
     budgets = mean_samples(res.states)
     truths = [env.truth[t] for t in tiles]
     out = {"adaptive": score("adaptive", env.rmodel, env.source, res.states, truths, alpha_max,

@@ -161,7 +161,8 @@ class TrainQStage(Stage):
             for tid in ctx.task.inputs["test"]:
                 env = env_of(up[f"test/{tid}"])
                 scores, res = compare_partitions(env, qmodel, cfg.stop_fraction,
-                                                 m.hierarchy.initial_depth, m.eval.alpha_max)
+                                                 m.hierarchy.initial_depth, m.eval.alpha_max,
+                                                 cfg.actions_per_step, cfg.block_stop)
                 per_crop.append({k: v for k, v in scores.items() if not k.startswith("_")})
                 if pictures is None and res.states:
                     pictures = partition_pictures(work, env, res.states[0],
@@ -174,6 +175,7 @@ class TrainQStage(Stage):
                 "limits": {"max_depth": limits.max_depth, "max_spb": limits.max_spb,
                            "max_actions": limits.max_actions},
                 "initial_depth": m.hierarchy.initial_depth, "stop_fraction": cfg.stop_fraction,
+                "actions_per_step": cfg.actions_per_step, "block_stop": cfg.block_stop,
                 "pretrain_steps": cfg.pretrain_steps, "finetune": ft}
         save_q(ctx.out_dir / Q_WEIGHTS, net.cpu(), meta)
         metrics = {

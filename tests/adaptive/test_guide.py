@@ -127,3 +127,30 @@ def test_the_shipped_checkpoint_loads_with_its_card():
     assert card["steps"]["r_adam_steps"] > 0 and card["steps"]["q_pretrain_steps"] > 0
     assert card["command"].startswith("python -m pipeline ship-checkpoint")
     assert ck.limits.max_depth >= 1 and ck.seconds_per_pixel > 0
+
+
+def test_the_predicted_time_follows_the_cards_measured_curve(tmp_path):
+    """A card with a ``bench learned-cost`` curve predicts each film's time from it (log-pixel
+    interpolation, held at the ends); without one, from its seconds a pixel; a file that is not
+    such a result is an input error naming it."""
+    import dataclasses
+    import json
+
+    from pipeline.adaptive.checkpoint import cost_curve, load_checkpoint
+    from pipeline.errors import InputError
+
+    bench = tmp_path / "cost.json"
+    bench.write_text(json.dumps({"scene": "s", "threads": 2, "widths": [
+        {"pixels": 10_000, "s_per_mp": 3000.0, "rays_per_px": 500.0},
+        {"pixels": 40_000, "s_per_mp": 2000.0, "rays_per_px": 600.0}]}))
+    ck = load_checkpoint()
+    flat = dataclasses.replace(ck, card={"seconds_per_pixel": 1e-3})
+    assert flat.predicted_seconds(5000) == pytest.approx(5.0)
+    curved = dataclasses.replace(ck, card={"cost_curve": cost_curve(bench)})
+    assert curved.predicted_seconds(10_000) == pytest.approx(30.0)
+    assert curved.predicted_seconds(20_000) == pytest.approx(2500.0 * 0.02)
+    assert curved.predicted_seconds(1_000_000) == pytest.approx(2000.0)
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    with pytest.raises(InputError, match=str(bad)):
+        cost_curve(bad)

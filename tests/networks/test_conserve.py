@@ -217,3 +217,34 @@ def test_a_small_bright_lobe_keeps_its_energy_over_many_draws(brightness, spread
             draws += 1
     kept = total / draws / true.sum()
     assert kept == pytest.approx(1.0, abs=0.1), kept
+
+
+def test_shifted_windows_give_the_unfolded_filter():
+    """``mix`` and the kernel's feature term sum shifted windows instead of unfolding a
+    (B, C, K^2, H, W) copy: the same values as the unfolded form."""
+    import torch.nn.functional as F
+
+    from pipeline.networks.conserve import IntegralKernel, kernel_weights, mix
+
+    torch.manual_seed(3)
+    b, c, h, w, k = 2, 5, 7, 6, 5
+    values = torch.rand(b, c, h, w)
+    logits = torch.randn(b, k * k, h, w)
+    cover = torch.rand(b, h, w)
+    wts, ok = kernel_weights(logits, cover, None, k)
+    v = torch.where(ok[:, None], values, 0.0)
+    vu = F.unfold(v, k, padding=k // 2).view(b, c, k * k, h, w)
+    centre = k * k // 2
+    want = (wts[:, None] * vu).sum(2) + wts[:, None, centre] * (values - vu[:, :, centre])
+    torch.testing.assert_close(mix(values, wts, ok, k), want, rtol=1e-5, atol=1e-6)
+
+    kern = IntegralKernel(8, k, 1, 4)
+    g = torch.randn(b, 8, h, w)
+    band = kern.bandwidths(g)
+    x = g[:, kern.channels]
+    xu = F.unfold(x, k, padding=k // 2).view(b, len(kern.channels), k * k, h, w)
+    d2 = (xu - x[:, :, None]) ** 2
+    want = (-band[:, -1:] * kern.spatial[None, :, None, None]
+            - torch.einsum("bfkhw,bfhw->bkhw", d2, band[:, :-1]))
+    with torch.no_grad():
+        torch.testing.assert_close(kern(g), want, rtol=1e-5, atol=1e-5)

@@ -48,3 +48,34 @@ def test_exact_cases():
     out = covered_fraction(n, np.broadcast_to(d, (2, 3, 16)), np.broadcast_to(iu, (2, 3, 16)),
                            np.broadcast_to(iv, (2, 3, 16)))
     assert out.shape == (2, 3, 16) and out[0].min() == 1 and out[1].max() == 0
+
+
+def _covered_by_angles(normal, depth, iu, iv, azimuths=16):
+    """The docstring's construction with the angles themselves (atan2, sin^2)."""
+    from pipeline.directions.blocks import block_bounds
+
+    n = np.asarray(normal, np.float64)
+    u0, u1, v0, v1 = block_bounds(depth, iu, iv)
+    k = (np.arange(azimuths) + 0.5) / azimuths
+    phi = 2.0 * np.pi * (v0[..., None] + (v1 - v0)[..., None] * k)
+    nx, ny, nz = (n[..., i, None, None] for i in range(3))
+    a = nx * np.cos(phi) + ny * np.sin(phi)
+    beta = np.arctan2(a, np.broadcast_to(nz, a.shape))
+    lo = np.maximum(np.sin(np.clip(beta - np.pi / 2, 0.0, np.pi / 2)) ** 2, u0[..., None])
+    hi = np.minimum(np.sin(np.clip(beta + np.pi / 2, 0.0, np.pi / 2)) ** 2, u1[..., None])
+    frac = (np.maximum(hi - lo, 0.0) / (u1 - u0)[..., None]).mean(-1)
+    return np.where((np.abs(n).sum(-1) == 0)[..., None], 1.0, np.clip(frac, 0.0, 1.0))
+
+
+def test_the_angle_free_form_is_the_angle_construction():
+    rng = np.random.default_rng(5)
+    n = rng.normal(size=(400, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    edge = np.array([[0, 0, 1], [0, 0, -1], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0],
+                     [0.6, 0, -0.8], [-0.6, 0, 0.8], [0, 0, 0]], float)
+    n = np.concatenate([n, edge])
+    d = np.array([1, 2, 2, 3])
+    iu, iv = np.array([0, 3, 15, 40]), np.array([2, 0, 9, 63])
+    got = covered_fraction(n, d, iu, iv)
+    want = _covered_by_angles(n, d, iu, iv)
+    np.testing.assert_allclose(got, want, atol=1e-6)
