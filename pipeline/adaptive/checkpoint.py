@@ -45,11 +45,11 @@ class LearnedCheckpoint:
     tile: int
     feature_spp: int
     max_chain: int
-    card: dict[str, Any] = field(default_factory=dict)
-    actions_per_step: int = 4
+    actions_per_step: int
     """Algorithm 2's actions per tile per step (``algorithm2.adaptive_sampling``)."""
-    block_stop: float = 0.0
+    block_stop: float
     """Algorithm 2's per-block stop share of the pixel's irradiance (0: none)."""
+    card: dict[str, Any] = field(default_factory=dict)
 
     @property
     def seconds_per_pixel(self) -> float:
@@ -93,6 +93,7 @@ def load_checkpoint(folder: str | Path | None = None, device: str = "cpu") -> Le
     from pipeline.adaptive.algorithm2 import QModel
     from pipeline.adaptive.reconstruct import RModel
     from pipeline.adaptive.state import Limits
+    from pipeline.manifest.schema import TrainQConfig
     from pipeline.networks.inputs import Normalization
     from pipeline.networks.qnet import load_q
 
@@ -112,15 +113,16 @@ def load_checkpoint(folder: str | Path | None = None, device: str = "cpu") -> Le
                                                                   "max_actions"))
         stop, initial = float(qmeta["stop_fraction"]), int(qmeta.get("initial_depth", 1))
         # Checkpoints from before these were stored get the defaults of TrainQConfig.
-        per_step = int(qmeta.get("actions_per_step", 4))
-        block_stop = float(qmeta.get("block_stop", 0.0))
+        fields = TrainQConfig.model_fields
+        per_step = int(qmeta.get("actions_per_step", fields["actions_per_step"].default))
+        block_stop = float(qmeta.get("block_stop", fields["block_stop"].default))
     with _readable(folder / R_FOLDER / "weights.safetensors"):
         rmodel = RModel.load(folder / R_FOLDER, device)
     # The R-network reconstructs only the depths it was trained on (its GT was dense enough).
     if rmodel.meta.get("depths"):
         max_depth = min(max_depth, max(int(d) for d in rmodel.meta["depths"]))
     return LearnedCheckpoint(folder, qmodel, rmodel, Limits(max_depth, max_spb, max_actions),
-                             stop, initial, *render, card, per_step, block_stop)
+                             stop, initial, *render, per_step, block_stop, card)
 
 
 def _task(run: Path, stage: str, name: str) -> Path:

@@ -178,8 +178,9 @@ def learn_field(mi: Any, scene: Any, ck: Any, max_depth: int, seed: int,
     builder = _FieldBuilder(ft, ck.limits.max_depth)
     tiles = [t for t in range(ft.inputs.tiles) if ft.inputs.valid[t].any()]
     steps = 0
-    for lo in range(0, len(tiles), max(1, int(tile_batch))):
-        batch = tiles[lo:lo + max(1, int(tile_batch))]
+    size = max(1, int(tile_batch))
+    for lo in range(0, len(tiles), size):
+        batch = tiles[lo:lo + size]
         if uniform_spb is None:
             res = adaptive_sampling(source, ck.qmodel, ck.limits, ck.initial_depth,
                                     ck.stop_fraction, batch, rmodel=ck.rmodel,
@@ -197,7 +198,7 @@ def learn_field(mi: Any, scene: Any, ck: Any, max_depth: int, seed: int,
     field = builder.field()
     return field, {"features_s": t_feat, "trace_s": source.seconds,
                    "q_s": ck.qmodel.seconds - q0, "r_s": ck.rmodel.seconds - r0,
-                   "steps": steps, "rays": source.rays, "tile_batch": int(tile_batch),
+                   "steps": steps, "rays": source.rays, "tile_batch": size,
                    "actions_per_step": ck.actions_per_step, "block_stop": ck.block_stop,
                    "total_s": time.perf_counter() - t0}
 

@@ -124,10 +124,9 @@ class TileState:
         """(P,) the share of each pixel's estimated irradiance block ``key`` carries: its mean
         luminance times its area over the whole square's (directions are uniform over the
         square, so area-weighted means are irradiance up to pi)."""
-        lum = LUMINANCE
         d = int(B.unpack_key(key)[0])
-        own = np.maximum(self.stats[key].mean @ lum, 0.0) * float(B.block_area(d))
-        root = np.maximum(self.stats[0].mean @ lum, 0.0)
+        own = np.maximum(self.stats[key].mean @ LUMINANCE, 0.0) * float(B.block_area(d))
+        root = np.maximum(self.stats[0].mean @ LUMINANCE, 0.0)
         return np.where(root > 0, own / np.maximum(root, 1e-300), 1.0)
 
     def wants(self, key: int) -> np.ndarray:
@@ -237,9 +236,8 @@ def perform(actions: Sequence[tuple[TileState, int, int]], source: SampleSource)
             if not ok_resample:
                 raise ValueError(f"tile {st.tile}: block {(d, iu, iv)} has {s} samples per "
                                  f"block; doubling passes the limit {st.limits.max_spb}")
-            mask = st.wants(key)
-            requests.append(Request(st.tile, d, iu, iv, mask, s))
-            where.append((st, key, mask))
+            requests.append(Request(st.tile, d, iu, iv, st.wants(key), s))
+            where.append((st, key))
         elif action == REFINE:
             if not ok_refine:
                 raise ValueError(f"tile {st.tile}: block {(d, iu, iv)} is at the maximum depth "
@@ -252,7 +250,7 @@ def perform(actions: Sequence[tuple[TileState, int, int]], source: SampleSource)
                 st.spb[ck] = s
                 st._prior[ck] = (parent.mean, parent.var)
                 requests.append(Request(st.tile, cd, cu, cv, mask, s))
-                where.append((st, ck, mask))
+                where.append((st, ck))
             for dct in (st._sum, st._sq, st._drawn, st._count, st._prior):
                 dct.pop(key, None)
             del st.spb[key]
@@ -260,7 +258,7 @@ def perform(actions: Sequence[tuple[TileState, int, int]], source: SampleSource)
             raise ValueError(f"unknown action {action!r}")
         st.actions += 1
         st.history.append((key, action))
-    for (st, k, _), sums in zip(where, source.trace(requests), strict=True):
+    for (st, k), sums in zip(where, source.trace(requests), strict=True):
         st._add(k, sums)
         st._set_leaf(k)
     for st, key, action in actions:

@@ -54,7 +54,7 @@ def bench_fig10(run: str | Path, *, actions_per_step: int = 1, block_stop: float
     qmodel = QModel(net, Normalization.from_json(meta["normalization"]))
     limits = Limits.from_manifest(m.hierarchy)
     cfg = m.train_q
-    per_crop, samples = [], []
+    per_crop, steps = [], []
     for tid in spec["inputs"]["test"]:
         crop = gfolder / up[f"test/{tid}"]
         seed = uint32_seed(m.seed, "train_q", spec["task"], "env", crop.name,
@@ -66,11 +66,11 @@ def bench_fig10(run: str | Path, *, actions_per_step: int = 1, block_stop: float
                                          actions_per_step=actions_per_step,
                                          block_stop=block_stop)
         per_crop.append({k: v for k, v in scores.items() if not k.startswith("_")})
-        samples.append(res.steps)
+        steps.append(res.steps)
     fig10 = summarize(per_crop)
     stored = json.loads((folder / "metrics.json").read_text()).get("fig10", {})
     return {"bench": "fig10", "run": str(run), "task": str(folder.name),
             "actions_per_step": actions_per_step, "block_stop": block_stop, "salt": salt,
-            "crops": len(per_crop), "steps": samples, "fig10": fig10,
+            "crops": len(per_crop), "steps": steps, "fig10": fig10,
             "stored": {"ratio": stored.get("ratio"),
                        "partitions": stored.get("partitions")}}

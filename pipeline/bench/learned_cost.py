@@ -28,22 +28,6 @@ import numpy as np
 WARMUP_WIDTH = 32
 
 
-def _rss(field: str) -> int:
-    """VmRSS or VmHWM of this process in bytes (Linux)."""
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith(field + ":"):
-            return int(line.split()[1]) * 1024
-    return 0
-
-
-def _reset_peak() -> bool:
-    try:
-        Path("/proc/self/clear_refs").write_text("5")
-        return True
-    except OSError:
-        return False
-
-
 def _field_bytes(field: Any) -> int:
     """The bytes the finished field keeps (its numpy arrays)."""
     total = 0
@@ -70,6 +54,7 @@ def bench_learned_cost(scene_spec: str, widths: list[int], *, checkpoint: str | 
     from pipeline.adaptive.guide import learn_field
     from pipeline.eval.scene_eval import prepare_scene
     from pipeline.manifest.schema import EvalConfig
+    from pipeline.memory import reset_peak, resident
     from pipeline.render.scenes import load_scene
     from pipeline.render.variant import init_mitsuba
 
@@ -98,12 +83,12 @@ def bench_learned_cost(scene_spec: str, widths: list[int], *, checkpoint: str | 
         scene = scene_at(width)
         w, h = (int(x) for x in scene.sensors()[0].film().size())
         gc.collect()
-        base = _rss("VmRSS")
-        peak_ok = _reset_peak()
+        base = resident()
+        peak_ok = reset_peak()
         t0 = time.perf_counter()
         field, times = learn_field(mi, scene, ck, max_depth, seed, **build)
         total = time.perf_counter() - t0
-        peak = _rss("VmHWM") if peak_ok else 0
+        peak = resident("VmHWM") if peak_ok else 0
         valid = max(int(field.valid.sum()), 1)
         rays_px = times["rays"] / valid
         parts = {"features": times["features_s"], "trace": times["trace_s"],
