@@ -27,10 +27,12 @@ eval:
     - ../../shared/scenes/sponza/scene.xml
     - ../../shared/scenes/living-room/scene.xml
     - slit-room.base
-  width: 32
-  reference_spp: 131072
-  budgets: [18]
-  repeats: 2
+  # The paper's regime of the previews and irradiance (section 7.3: 16 spp): budgets in
+  # samples of the path tracer on this film, 256 px wide, 5 repeats.
+  width: 256
+  reference_spp: 32768
+  budget_spp: [16, 64]
+  repeats: 5
   methods: [ours-preview-indirect, oracle-preview-indirect, pt-preview,
             ours-irradiance-indirect, oracle-irradiance-indirect, mc-irradiance]
   nee: "on"

@@ -34,10 +34,12 @@ eval:
     - slit-room.base
     - half-open-door.base
     - sunlit-opening.base
-  width: 32
-  reference_spp: 131072
-  budgets: [6, 18]
-  repeats: 2
+  # The paper's regime of the previews and irradiance (section 7.3: 16 spp): budgets in
+  # samples of the path tracer on this film, 256 px wide, 5 repeats.
+  width: 256
+  reference_spp: 32768
+  budget_spp: [16, 64]
+  repeats: 5
   methods: [ours-preview, oracle-preview, oidn-preview, pt-preview,
             ours-irradiance, oracle-irradiance, oidn-irradiance, mc-irradiance]
   nee: "on"

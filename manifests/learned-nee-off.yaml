@@ -30,9 +30,13 @@ eval:
     - half-open-door.base
     # sunlit-opening is lit by a sun (a delta emitter): without NEE no method can reach it, and
     # eval-scene refuses the combination.
-  width: 32
-  reference_spp: 131072
-  budgets: [6, 20]
-  repeats: 2
-  methods: [pt, sdtree, ours, ours-r-only, oracle]
+  # The paper's regime (section 7: guiding at about 1,400 path-tracer spp): budgets in samples
+  # of the path tracer on this film, 256 px wide, 5 repeats. A reference that reference_adequacy
+  # finds too noisy for these budgets is said so in the report (about 100x the methods' spp
+  # would be needed; 2 CPU cores cannot pay it at 256 px).
+  width: 256
+  reference_spp: 32768
+  budget_spp: [350, 1400]
+  repeats: 5
+  methods: [pt, sdtree, ours, ours-r-only, oracle, oracle-d2]
   nee: "off"

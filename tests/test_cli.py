@@ -190,7 +190,8 @@ def test_bench_bad_scene_is_exit_2(repo_root, tmp_path):
 def test_other_benches_print_json(repo_root, bench, keys):
     extra = {"groundtruth": ["--resolution", "16", "--crop", "8"],
              "sdtree": ["--spp", "4", "--passes", "3", "--configs", "learned:3,0.5:0:5:2000",
-                        "--repeats", "2"]}.get(bench, ["--spp", "1"])
+                        "--repeats", "2"],
+             "guided": ["--spp", "4"]}.get(bench, ["--spp", "1"])
     r = _cli(repo_root, "bench", bench, "--scene", "cornell-box", "--json", "--repeats", "1",
              "--max-depth", "3", *extra)
     assert r.returncode == 0, r.stderr
@@ -200,6 +201,19 @@ def test_other_benches_print_json(repo_root, bench, keys):
         assert list(out["configs"]) == ["learned:3", "0.5:0:5:2000"]
         for c in out["configs"].values():
             assert c["render_ratio"] > 0 and c["train_ratio"] > 0 and c["relvar_ratio"] > 0
+
+
+def test_bench_guided_times_the_learned_methods_own_guide(repo_root):
+    r = _cli(repo_root, "bench", "guided", "--scene", "cornell-box", "--guide", "learned",
+             "--width", "16", "--spp", "4", "--repeats", "1", "--max-depth", "3", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["guide"] == "learned" and out["image"] == [16, 16] and out["coherent"] is True
+    assert out["field_s"] > 0 and 0 <= out["alpha_mean"] <= 0.5 and out["leaves"] == 256
+    assert out["checkpoint"].endswith("cpu")
+    for k in ("ratio", "unguided_ratio", "render_ratio"):
+        assert out[k] > 0
+    assert set(out["fixed_s"]) == {"guided", "unguided", "path"}
 
 
 @pytest.mark.parametrize("configs", ["learned:3:11", "0.5:3:6:0", "1.0:3", "x:3", "0.5:-1",

@@ -234,6 +234,22 @@ def partition_grid(field: LearnedField, grid: np.ndarray) -> np.ndarray:
     return out
 
 
+def field_pixel_guide(mi: Any, scene: Any, field: LearnedField, alpha_max: float, seed: int,
+                      max_chain: int = 8) -> tuple[Any, FieldAlpha]:
+    """The ``guided`` integrator's guide of a learned field, as ``ours`` and the plugin render
+    with it: the field's leaves in its tiles' frames and its per-pixel selection probability
+    (``field_alpha``, at most ``alpha_max``). Returns the ``PixelGuide`` and the alpha."""
+    from pipeline.directions.guiding_dr import LeafDistributionDr
+    from pipeline.render.guided.pixel import PixelGuide
+
+    width, height = (int(x) for x in scene.sensors()[0].film().size())
+    alpha = field_alpha(mi, scene, field.values, field.depth, field.normals, field.valid,
+                        alpha_max, seed, max_chain=max_chain)
+    dist = LeafDistributionDr.from_values(Hierarchy.uniform(field.depth), field.values,
+                                          DEFAULT_FLOOR)
+    return PixelGuide.from_numpy(dist, field.normals, alpha.alpha, width, height), alpha
+
+
 @dataclass
 class FieldAlpha:
     """Per pixel: the selection probability and the moments it was chosen from."""

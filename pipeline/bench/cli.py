@@ -38,7 +38,8 @@ def _bench_guided(args: argparse.Namespace) -> int:
     from pipeline.bench.guided import bench_guided
 
     r = bench_guided(args.scene, max_depth=args.max_depth, spp=args.spp, repeats=args.repeats,
-                     variant=args.variant, seed=args.seed)
+                     variant=args.variant, seed=args.seed, guide=args.guide, width=args.width,
+                     checkpoint=args.checkpoint, coherent=not args.coin)
     return _report(args, r, f"{r['scene']}: guided {r['guided_s_per_spp'] * 1e3:.2f} ms/spp, "
                    f"path {r['path_s_per_spp'] * 1e3:.2f} ms/spp, ratio {r['ratio']:.3f}")
 
@@ -245,11 +246,21 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     g.set_defaults(bench_func=_bench_groundtruth)
     q = bsub.add_parser(
         "guided", help="guided integrator vs Mitsuba's path: seconds per sample per pixel",
-        description="Renders the scene with the guided integrator (a depth-2 leaf guide, alpha "
-                    "0.5) and with Mitsuba's path integrator at the same depth and spp, in the "
-                    "same run; medians over --repeats.")
+        description="Renders the scene with the guided integrator (a random depth-2 leaf guide "
+                    "at alpha 0.5, or with --guide learned the learned method's own guide and "
+                    "selection probability) and with Mitsuba's path integrator at the same "
+                    "depth and spp, in the same run; medians over --repeats.")
     _common(q)
-    q.add_argument("--spp", type=int, default=16, help="samples per pixel (default 16)")
+    q.add_argument("--spp", type=int, default=64, help="samples per pixel (default 64)")
+    q.add_argument("--guide", choices=["random", "learned"], default="random",
+                   help="the guide timed (default %(default)s)")
+    q.add_argument("--width", type=int, default=None,
+                   help="import the scene at this film width (default: its own film)")
+    q.add_argument("--checkpoint", default=None,
+                   help="checkpoint folder of --guide learned (default: the shipped one)")
+    q.add_argument("--coin", action="store_true",
+                   help="a coin per sample picks guide or BSDF (default: each pixel's first "
+                        "floor(alpha spp) samples take the guide)")
     q.set_defaults(bench_func=_bench_guided)
     s = bsub.add_parser(
         "sdtree", help="sdtree's render and training cost and variance per sample vs path",

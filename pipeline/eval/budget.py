@@ -124,3 +124,47 @@ def render_budget(mi: Any, scene: Any, integrator: Any, budget_s: float, seed: i
         if on_round is not None:
             on_round(len(rounds), spp_round)
     return BudgetRun(rounds, spp_round, time.perf_counter() - t_start, t_pre, prior=prior)
+
+
+@dataclass(frozen=True)
+class SppBudgets:
+    """Time budgets given in path-tracer samples a pixel, measured on one film."""
+
+    spp: list[int]
+    """N of each budget, ascending."""
+    seconds: list[float]
+    """The time of N samples a pixel of the path tracer: N times ``s_per_spp``."""
+    s_per_spp: float
+    """The path tracer's median seconds per sample a pixel over the timed rounds (warm)."""
+    round_spp: int
+    round_s: list[float]
+    """Each timed round's seconds (``round_spp`` samples a pixel)."""
+
+    def to_json(self) -> dict[str, Any]:
+        return {"spp": self.spp, "seconds": self.seconds, "s_per_spp": self.s_per_spp,
+                "round_spp": self.round_spp, "round_s": self.round_s}
+
+
+def spp_budgets(mi: Any, scene: Any, integrator: Any, spps: list[int], seed: int,
+                rounds: int = 3, target_rounds: int = 8) -> SppBudgets:
+    """The time budgets of ``spps`` path-tracer samples a pixel on ``scene``'s film:
+    ``integrator`` (the evaluation's path tracer) renders one untimed round (it compiles),
+    then ``rounds`` timed rounds of ``min(spps) // target_rounds`` samples a pixel, the size of
+    the rounds ``render_budget`` renders the smallest budget in (a sample costs more in a larger
+    render: 63 ms a sample at 64 spp, about 75 at 166, living-room at 256 px); a budget is N
+    times their median time per sample. Budgets so made follow the machine's speed, so tables
+    of one manifest compare across runs on a shared or another machine."""
+    import statistics
+
+    if not spps or any(int(n) < 1 for n in spps):
+        raise ValueError(f"budget spp must be positive sample counts, got {spps}")
+    k = int(max(1, min(spps) // max(1, int(target_rounds))))
+    render_image(mi, scene, integrator, k, uint32_seed(seed, "budget-spp", "warm"))
+    times = []
+    for r in range(max(1, int(rounds))):
+        t0 = time.perf_counter()
+        render_image(mi, scene, integrator, k, uint32_seed(seed, "budget-spp", r))
+        times.append(time.perf_counter() - t0)
+    s_per_spp = statistics.median(times) / k
+    ns = sorted(int(n) for n in spps)
+    return SppBudgets(ns, [n * s_per_spp for n in ns], s_per_spp, k, times)

@@ -16,8 +16,9 @@
 ``ours`` gets out of the way three times. It renders with the path tracer, without running
 Algorithm 2, when its preprocessing (Algorithm 2, the selection probability, the gate) is
 predicted to take more than ``ours_max_fraction`` of the budget (its last measured cost per
-pixel on this scene, else the checkpoint's), or when a cheap probe (``headroom``) shows that
-even a perfect first-bounce guide, at the least cost of the guided integrator, would lower the
+pixel on this scene, else the checkpoint's), or, with the gate on, when a cheap probe
+(``headroom``, measured on the evaluation's first run of a scene and reused by the others) shows
+that even a perfect first-bounce guide, at the least cost of the guided integrator, would lower the
 path tracer's variance times time by less than ``MIN_HEADROOM`` (most of the variance can live
 in later bounces that a first-bounce guide does not touch; and with NEE on the guided
 integrator, Python, costs more per sample than Mitsuba's C++ ``path``); and after Algorithm 2, its
@@ -140,8 +141,17 @@ class Ours(Method):
             run.extra = {"gate": "path", "gate_reason": f"Algorithm 2 predicted {predicted:.3g}"
                          f" s > {limit:.3g} s", "learned_predicted_s": predicted}
             return run
-        room = headroom(ec, seed)
-        if room["best_ratio"] * room["cost_floor"] > 1.0 - MIN_HEADROOM:
+        # A scene's headroom is measured once an evaluation: later runs (repeats, budgets)
+        # decide from it without probing again.
+        # Without the gate (``--no-gate``) no measured cost decides: the headroom is not probed.
+        room = ec.shared.get("headroom")
+        if not ec.guide.gate:
+            room = {"best_ratio": None, "cost_floor": None, "prior": [], "seconds": 0.0}
+        elif room is None:
+            room = ec.shared["headroom"] = headroom(ec, seed)
+        else:
+            room = {**room, "prior": [], "seconds": 0.0, "cached": True}
+        if ec.guide.gate and room["best_ratio"] * room["cost_floor"] > 1.0 - MIN_HEADROOM:
             run = render_budget(ec.mi, ec.scene, ec.path_integrator(), budget_s, seed, t_start,
                                 on_round=on_round)
             run.prior += room["prior"]
@@ -150,7 +160,9 @@ class Ours(Method):
                          f"{room['cost_floor']:.2f}x the cost",
                          "headroom_best_ratio": room["best_ratio"],
                          "headroom_cost_floor": room["cost_floor"],
-                         "headroom_s": room["seconds"], "learned_predicted_s": predicted}
+                         "headroom_s": room["seconds"],
+                         "headroom_cached": bool(room.get("cached")),
+                         "learned_predicted_s": predicted}
             return run
         out = learned_run(ec, seed, ec.settings.r_only_spb if self.r_only else None)
         field = out["field"]
@@ -168,7 +180,8 @@ class Ours(Method):
         run.prior += room["prior"]
         run.extra.update({"headroom_best_ratio": room["best_ratio"],
                           "headroom_cost_floor": room["cost_floor"],
-                          "headroom_s": room["seconds"]})
+                          "headroom_s": room["seconds"],
+                          "headroom_cached": bool(room.get("cached"))})
         # Everything before the first round (Algorithm 2, the alpha, the gate): what the next
         # budget's prediction scales.
         w, h = ec.size

@@ -120,10 +120,13 @@ def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
     (``predicted_variance_ratio``) is at least 1: then ``path`` goes on without building the
     guided integrator. Otherwise both render ``rounds`` short probe rounds, timed (the guided
     one after a compile), and guiding goes on where ``predicted * cost < 1`` (``cost``: its
-    time per sample over path's). The probe images are unbiased samples of the pixels, kept by
+    time per sample over path's, each render's fixed cost, from two 1-spp renders, apart).
+    The probe images are unbiased samples of the pixels, kept by
     the caller (the guided probe's only if it guides: a guide that loses may have the heavier
     tail). ``v_pt`` comes from the reference when ``given`` (an oracle: the GT is given)
     and ``ec`` has it, else from the path probe's rounds. All of it counts in the method's time.
+    The measured cost ratio is kept for the scene (``ec.shared``): a later run whose predicted
+    gain it already beats renders with ``path`` at once, with no build, compile or guided probe.
     """
     path = ec.path_integrator()
     if not np.any(guide.alpha > 0):
@@ -152,6 +155,14 @@ def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
                                 "gate_variance_from": source}
     if predicted >= 1.0:
         return path, {"gate": "path", "gate_reason": "no gain predicted", **decision}, prior
+    # The cost ratio is the integrator's and the scene's, not the run's: once measured on this
+    # scene it decides a losing guide without building, compiling and probing it again.
+    cost_key = f"gate:cost_ratio:{guide.frame}"
+    known = ec.shared.get(cost_key)
+    if known is not None and predicted * known >= 1.0:
+        return path, {"gate": "path", "gate_reason": "cost beats gain (this scene's measured "
+                      "cost)", "cost_ratio": known, "cost_ratio_cached": True,
+                      "gate_probe_spp": sum(n for n, _ in prior), **decision}, prior
     t0 = time.perf_counter()
     integrator = build()
     render_image(ec.mi, ec.scene, integrator, 1, uint32_seed(ec.seed, "gate-warm"))  # compile
@@ -160,7 +171,18 @@ def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
     if t_path is None:
         t_path, imgs = probe(path, "path")
         prior += [(spp, img) for img in imgs]
-    cost = t_guided / max(t_path, 1e-9)
+    # The cost per sample, a render's fixed cost apart (recording the Python integrator: about
+    # 0.1 s, most of a small probe round; the budget's rounds are long and pay it once each):
+    # the fastest of two 1-spp renders of each is that fixed cost.
+    t0 = time.perf_counter()
+    fixed = {name: min(timed_rounds(ec, integ, 1, [uint32_seed(ec.seed, "gate-fixed", name, k)
+                                                   for k in range(2)])[0])
+             for name, integ in (("guided", integrator), ("path", path))}
+    t_fixed = time.perf_counter() - t0
+    per_g = max(t_guided / rounds - fixed["guided"], 0.05 * t_guided / rounds)
+    per_p = max(t_path / rounds - fixed["path"], 0.05 * t_path / rounds)
+    cost = per_g / max(per_p, 1e-9)
+    ec.shared[cost_key] = cost
     use = predicted * cost < 1.0
     if measured:
         # A guide whose promise rests on its own field: the probes judge it. The decision then
@@ -173,7 +195,13 @@ def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
     elif use:  # the decision depends on the clock, not on these images: dropping them is unbiased
         prior += [(spp, img) for img in guided_imgs]
     decision.update({"gate_build_s": t_build, "gate_probe_path_s": t_path,
-                     "gate_probe_guided_s": t_guided})
+                     "gate_probe_guided_s": t_guided, "gate_fixed_s": fixed,
+                     "cost_ratio_probe_rounds": t_guided / max(t_path, 1e-9),
+                     # What went into no image: the guided integrator's build and compile,
+                     # and its probes where they are dropped.
+                     "gate_waste_s": t_build + t_fixed
+                     + (0.0 if use and not measured else t_guided)
+                     + (t_path if measured else 0.0)})
     return (integrator if use else path), {
         "gate": "guided" if use else "path",
         "gate_reason": "gain beats cost" if use else "cost beats gain", "cost_ratio": cost,

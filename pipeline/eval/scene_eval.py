@@ -213,7 +213,18 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
     app_of = {m.name: m.application for m in methods}
     unavailable: dict[str, str] = {}
     results, finals, tests, squares = [], {}, {}, {}
-    budgets = sorted(float(b) for b in o.budgets)
+    spp_cal = None
+    if o.budget_spp:  # budgets in path-tracer samples: timed now, on this film, warm
+        from pipeline.eval.budget import spp_budgets
+
+        spp_cal = spp_budgets(mi, scene, ec.path_integrator(), o.budget_spp,
+                              uint32_seed(seed, "budget-spp"))
+        budgets = spp_cal.seconds
+    else:
+        budgets = sorted(float(b) for b in o.budgets)
+    # What a method's seed names its budget by: the N of an spp budget (its seconds are a
+    # measurement), else the seconds.
+    labels = spp_cal.spp if spp_cal else budgets
     oracles = [m for m in methods if isinstance(m, Oracle)]
     with bar(progress and bool(oracles), total=len(oracles),
              desc="oracle GT (not timed)") as shown:
@@ -230,8 +241,9 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
             for m in methods:
                 if m.name in unavailable:
                     continue
-                desc = f"{m.name} @ {budget:g}s" + (f" #{r + 1}" if o.repeats > 1 else "")
-                m_seed = uint32_seed(seed, "method", m.name, budget, *((r,) if r else ()))
+                at = f"{labels[bi]} spp" if spp_cal else f"{budget:g}s"
+                desc = f"{m.name} @ {at}" + (f" #{r + 1}" if o.repeats > 1 else "")
+                m_seed = uint32_seed(seed, "method", m.name, labels[bi], *((r,) if r else ()))
                 with bar(progress, desc=desc, unit="round") as shown:
                     try:
                         done = m.run(ec, budget, m_seed,
@@ -323,6 +335,7 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
                                     "floor": o.test_floor, "alpha": o.test_alpha}},
                "oracle_gt_s": ec.oracle_s, "unbiasedness_variants": variants,
                "nee": o.nee, "reference_adequacy": adequacy,
+               "budget_spp": spp_cal.to_json() if spp_cal else None,
                "applications": applications, "unavailable": unavailable})
     extra_refs = {"reference-irradiance": ref_means["irradiance"]} if "irradiance" in refs else {}
     written = report.write_report(out, rep, finals, ref_mean, squares, pixel,

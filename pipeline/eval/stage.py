@@ -105,8 +105,11 @@ class EvalStage(Stage):
             baseline = {n: info["baseline"] for info in apps.values() for n in info["methods"]}
             rows = {}
             budgets = rep["budgets"]
+            cal = rep.get("budget_spp") or {}
+            spp = (dict(zip(cal["seconds"], cal["spp"], strict=True)) if cal else {})
             lines += [f"## {tid}", "", "| method | baseline | "
-                      + " | ".join(f"{b:g} s" for b in budgets)
+                      + " | ".join(f"{spp[b]} spp ({b:.3g} s)" if b in spp else f"{b:g} s"
+                                   for b in budgets)
                       + " | unbiased |", "|---|---|" + "---:|" * len(budgets) + "---|"]
             for name, entries in rep["methods"].items():
                 base_name = baseline.get(name, "pt")
@@ -131,7 +134,8 @@ class EvalStage(Stage):
                 lines.append(f"| {name} | {base_name} | " + " | ".join(cells) + " | "
                              + ("-" if ok is None else ("passed" if ok else "REJECTED")) + " |")
             lines.append("")
-            summary["scenes"][tid] = {"budgets": budgets, "methods": rows,
+            summary["scenes"][tid] = {"budgets": budgets, "budget_spp": cal.get("spp"),
+                                      "methods": rows,
                                       "reference": rep["reference"]}
         atomic_write_json(Path(outputs.root) / "summary.json", summary)
         atomic_write_text(Path(outputs.root) / "summary.md", "\n".join(lines) + "\n")

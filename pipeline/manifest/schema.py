@@ -444,6 +444,11 @@ class EvalConfig(Section):
                                "rounds), cached by scene, resolution, spp and depth.")
     budgets: list[float] = Field([10.0, 30.0, 60.0], min_length=1,
                                  description="Time budgets in seconds (error against time).")
+    budget_spp: list[int] | None = Field(
+        None, min_length=1, description="Budgets in path-tracer samples a pixel (replaces "
+        "budgets): each is the time the path tracer takes for N spp on this film, measured "
+        "warm in the same run (median of 3 timed rounds of N/8 spp); the report gives the N "
+        "and the seconds.")
     methods: list[str] = Field(
         ["pt", "sdtree", "oracle-d1", "oracle-d2", "oracle-d3", "samples"], min_length=1,
         description="Methods (pipeline.eval.methods): pt, sdtree, oracle-d1..3, samples, "
@@ -501,6 +506,13 @@ class EvalConfig(Section):
     def _positive(cls, v: list[float]) -> list[float]:
         if any(not (0 < b < float("inf")) for b in v):
             raise ValueError(f"budgets must be positive seconds, got {v}")
+        return v
+
+    @field_validator("budget_spp")
+    @classmethod
+    def _positive_spp(cls, v: list[int] | None) -> list[int] | None:
+        if v is not None and any(n < 1 for n in v):
+            raise ValueError(f"budget_spp must be positive sample counts, got {v}")
         return v
 
     @field_validator("methods")

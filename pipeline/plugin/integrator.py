@@ -63,24 +63,16 @@ def _plugin_class() -> type:
             if self._key == key:
                 return
             from pipeline.adaptive.checkpoint import load_checkpoint
-            from pipeline.adaptive.guide import field_alpha, learn_field
-            from pipeline.directions.guiding import DEFAULT_FLOOR
-            from pipeline.directions.guiding_dr import LeafDistributionDr
-            from pipeline.directions.hierarchy import Hierarchy
-            from pipeline.render.guided.pixel import PixelGuide
+            from pipeline.adaptive.guide import field_pixel_guide, learn_field
             from pipeline.seeds import uint32_seed
 
             t0 = time.perf_counter()
             ck = load_checkpoint(self.checkpoint)
             depth = self.max_depth if self.max_depth > 0 else 64
             field, times = learn_field(mi, scene, ck, depth, self.seed)
-            alpha = field_alpha(mi, scene, field.values, field.depth, field.normals,
-                                field.valid, self.alpha_max, uint32_seed(self.seed, "alpha"),
-                                max_chain=ck.max_chain)
-            dist = LeafDistributionDr.from_values(Hierarchy.uniform(field.depth), field.values,
-                                                  DEFAULT_FLOOR)
-            self.set_guide(PixelGuide.from_numpy(dist, field.normals, alpha.alpha, width,
-                                                 height))
+            guide, alpha = field_pixel_guide(mi, scene, field, self.alpha_max,
+                                             uint32_seed(self.seed, "alpha"), ck.max_chain)
+            self.set_guide(guide)
             a = alpha.alpha[field.valid]
             self.stats = {"algorithm2_s": times["total_s"], "trace_s": times["trace_s"],
                           "q_s": times["q_s"], "r_s": times["r_s"], "steps": times["steps"],

@@ -27,3 +27,27 @@ def test_rounds_fill_the_budget_with_about_target_rounds(mi):
     manual = (sum(n * img.astype(np.float64) for n, img in run.prior)
               + sum(run.spp_round * r.astype(np.float64) for r in run.rounds)) / run.spp
     assert np.allclose(run.image, manual, rtol=1e-5, atol=1e-7)
+
+
+def test_spp_budgets_are_the_path_tracers_time_for_n_samples(mi):
+    """A budget of N path-tracer samples is N times the warm time per sample; the path
+    tracer itself, given that budget, renders about N samples a pixel."""
+    import time
+
+    import pytest
+
+    from pipeline.eval.budget import render_budget, spp_budgets
+    from tests.render.cornell import cornell
+
+    scene = cornell(mi, "cornell", 32)
+    path = mi.load_dict({"type": "path", "max_depth": 4})
+    cal = spp_budgets(mi, scene, path, [1024, 256], seed=3)
+    assert cal.spp == [256, 1024] and cal.round_spp == 32 and len(cal.round_s) == 3
+    assert cal.seconds == pytest.approx([256 * cal.s_per_spp, 1024 * cal.s_per_spp])
+    run = render_budget(mi, scene, path, cal.seconds[1], seed=1, t_start=time.perf_counter())
+    assert run.time_s == pytest.approx(cal.seconds[1], rel=0.5)
+    # The calibration's renders and fixed costs take their share (about 10 % here); a machine
+    # shared with other jobs moves both timings, so the bound is loose.
+    assert 0.5 * 1024 <= run.spp <= 1.5 * 1024
+    with pytest.raises(ValueError, match="positive sample counts"):
+        spp_budgets(mi, scene, path, [0], seed=3)

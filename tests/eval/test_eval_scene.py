@@ -68,11 +68,29 @@ def test_eval_scene_writes_the_report_and_reuses_the_reference(repo_root, tmp_pa
     assert "Every run's rMSE ratio" in md and "paired bootstrap interval" in md
 
 
+def test_eval_scene_budgets_in_path_tracer_samples(repo_root, tmp_path):
+    out = tmp_path / "out"
+    r = _cli(repo_root, "eval-scene", "--scene", "cornell-box", "--out", str(out),
+             "--budget-spp", "64,16", "--width", "16", "--height", "16", "--reference-spp",
+             "256", "--max-depth", "4", "--cache", str(tmp_path / "cache"), "--repeats", "1",
+             "--methods", "pt", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    rep = json.loads((out / "report.json").read_text())
+    cal = rep["budget_spp"]
+    assert cal["spp"] == [16, 64] and cal["round_spp"] == 2
+    assert rep["budgets"] == pytest.approx(cal["seconds"])
+    assert cal["seconds"][1] == pytest.approx(4 * cal["seconds"][0])
+    assert [e["budget_s"] for e in rep["methods"]["pt"]] == pytest.approx(cal["seconds"])
+    md = (out / "report.md").read_text()
+    assert "| 16 spp (" in md and "| 64 spp (" in md and "budgets in path-tracer samples" in md
+
+
 @pytest.mark.parametrize("extra, words", [
     (["--scene", "nope.xml"], "nope.xml"),
     (["--scene", "cornell-box", "--methods", "pt,magic"], "magic"),
     (["--scene", "cornell-box", "--budgets", "10,x"], "--budgets"),
     (["--scene", "cornell-box", "--budgets", "0"], "--budgets"),
+    (["--scene", "cornell-box", "--budget-spp", "0,16"], "--budget-spp"),
     (["--scene", "cornell-box", "--max-depth", "1"], "--max-depth"),
     (["--scene", "cornell-box", "--repeats", "0"], "--repeats"),
 ])
@@ -141,13 +159,15 @@ def test_eval_scene_runs_the_learned_methods_with_the_shipped_checkpoint(repo_ro
             "--width", "20", "--height", "20", "--reference-spp", "256", "--max-depth", "4",
             "--cache", str(tmp_path / "cache"), "--repeats", "1", "--nee", "off",
             "--ours-max-fraction", "1", "--no-progress"]
-    r = _cli(repo_root, *args, "--methods", "pt,oracle,ours,ours-r-only")
+    # No gate: measured costs (the headroom probe's, the gate's) would decide on the machine's
+    # load whether Algorithm 2 runs.
+    r = _cli(repo_root, *args, "--no-gate", "--methods", "pt,oracle,ours,ours-r-only")
     assert r.returncode == 0, r.stderr
     rep = json.loads((out / "report.json").read_text())
     assert set(rep["methods"]) == {"pt", "ours", "ours-r-only", "oracle"}
     assert rep["nee"] == "off" and "adequate" in rep["reference_adequacy"]
     ours = rep["methods"]["ours"][0]
-    assert ours["learned"]["steps"] > 0 and ours["gate"] in ("guided", "path")
+    assert ours["learned"]["steps"] > 0 and ours["headroom_best_ratio"] is None
     assert rep["methods"]["oracle"][0]["partition_of"] == "ours"
     for f in ["ours_partition.png", "guides/ours.png", "guides/oracle.png", "errors/ours.png"]:
         assert (out / f).is_file(), f

@@ -55,6 +55,30 @@ def test_ours_gets_out_of_the_way_when_it_cannot_pay(ctx):
     assert "ours:field" not in ec.shared  # Algorithm 2 did not run
 
 
+def test_the_headroom_probe_runs_once_a_scene(ctx, monkeypatch):
+    """A scene's headroom is measured on its first run; the later runs decide from it, with no
+    probe (here it says no: every run renders with path)."""
+    import pipeline.eval.learned as learned
+    from pipeline.eval.learned import Ours
+
+    calls = []
+
+    def probe(ec, seed):
+        calls.append(seed)
+        return {"best_ratio": 1.0, "cost_floor": 1.0, "prior": [], "seconds": 0.5}
+
+    monkeypatch.setattr(learned, "headroom", probe)
+    monkeypatch.setattr(Ours, "_predicted_s", lambda self, ec: 0.0)  # Algorithm 2 would fit
+    ec = ctx(ours_max_fraction=1.0)
+    first = Ours().run(ec, 0.5, seed=1)
+    second = Ours().run(ec, 0.5, seed=2)
+    assert calls == [1]
+    assert first.extra["gate"] == second.extra["gate"] == "path"
+    assert not first.extra["headroom_cached"] and first.extra["headroom_s"] == 0.5
+    assert second.extra["headroom_cached"] and second.extra["headroom_s"] == 0.0
+    assert "ours:field" not in ec.shared
+
+
 def test_r_only_uses_uniform_blocks(ctx):
     from pipeline.eval.learned import learned_run
 

@@ -174,6 +174,17 @@ def test_the_gate_sends_a_guide_that_cannot_help_to_path(mi, guided):
     assert why["gate_variance_from"] == "reference" and why["predicted_variance_ratio"] < 0.9
     assert built and "cost_ratio" in why
     assert prior and all(img.shape == (16, 16, 3) for _, img in prior)
+    assert why["gate_waste_s"] >= why["gate_build_s"] > 0
+    # The measured cost stays with the scene: a later gate whose predicted gain it beats
+    # goes to path without building, compiling or probing the guide.
+    key = f"gate:cost_ratio:{guide.frame}"
+    assert ec.shared[key] == why["cost_ratio"]
+    built.clear()
+    ec.shared[key] = 1.0 / why["predicted_variance_ratio"] + 0.01  # a slower integrator
+    integ, cached, prior = gate(ec, guide, build, given=True)
+    assert cached["gate"] == "path" and cached["cost_ratio_cached"] and not built
+    assert prior == [] and type(integ).__name__ != "GuidedIntegrator"
+    ec.shared[key] = why["cost_ratio"]
     _, probe, _ = gate(ec, guide, build)
     assert probe["gate_variance_from"] == "probe"
     assert 0.5 < probe["predicted_variance_ratio"] / why["predicted_variance_ratio"] < 2.0

@@ -15,6 +15,17 @@ from pipeline.manifest.schema import eval_base_scene
 from pipeline.seeds import task_rng, task_seed_sequence, uint32_seed
 
 
+@pytest.mark.parametrize("name", sorted(p.name for p in (Path(__file__).resolve().parents[2]
+                                                          / "manifests").glob("*.yaml")))
+def test_every_shipped_manifest_validates(repo_root, name):
+    m = load_manifest(repo_root / "manifests" / name)
+    if name.startswith(("learned", "applications-", "applications.")):
+        # The learned tables run in the paper's regime; the 32-px tables are smoke's.
+        e = m.eval
+        assert e.width >= 256 and e.repeats == 5 and e.budget_spp
+        assert e.budget_spp == ([350, 1400] if name.startswith("learned") else [16, 64])
+
+
 def test_shipped_manifests_validate(repo_root):
     smoke = load_manifest(repo_root / "manifests" / "smoke.yaml")
     paper = load_manifest(repo_root / "manifests" / "paper.yaml")

@@ -185,3 +185,37 @@ def test_no_nee_is_noisier_on_a_small_light(mi, guided):
     off = _renders(mi, scene, mi.load_dict({"type": "guided", "max_depth": DEPTH, "nee": False}),
                    7100, 8, 64)
     assert off.var(0).mean() > 1.5 * on.var(0).mean()
+
+
+def test_coherent_picks_know_each_lanes_pixel_and_sample(mi, guided):
+    """The coherent choice rests on ADIntegrator's layout, lane = pixel * spp + sample."""
+    scene = _scene(mi, "cornell")
+    integrator = mi.load_dict({"type": "guided", "max_depth": DEPTH})
+    integrator.set_guide(_bad_guide(guided, 3))
+    spp = 8
+    sensor = scene.sensors()[0]
+    sampler, spp = integrator.prepare(sensor, 0, spp, [])
+    integrator.sample_rays(scene, sensor, sampler)
+    lanes = np.arange(RES * RES * spp)
+    assert np.array_equal(np.asarray(integrator._pixel), lanes // spp)
+    assert np.array_equal(np.asarray(integrator._sample_index), lanes % spp)
+
+
+@pytest.mark.parametrize("coherent", [True, False])
+def test_coherent_and_coin_picks_at_few_samples(mi, guided, coherent):
+    """At 4 spp and alpha 0.45 a pixel's first sample takes the guide (a share of 0.25) or a
+    coin does: both unbiased. Mixing with alpha instead of the share the picks realize is
+    caught (the test has power)."""
+    scene = _scene(mi, "biglight")
+    ref = _renders(mi, scene, mi.load_dict({"type": "path", "max_depth": DEPTH}), 1000)
+    integrator = mi.load_dict({"type": "guided", "max_depth": DEPTH})
+    integrator.coherent = coherent
+    guide = _good_guide(mi, guided, scene)
+    guide.alpha = mi.Float(np.full(RES * RES, 0.45, np.float32))
+    integrator.set_guide(guide)
+    z = _block_z(_renders(mi, scene, integrator, 8000, k=64, spp=4), ref)
+    assert _passes(z, z.size), np.abs(z).max()
+    if coherent:
+        integrator._mixture_uses_share = False
+        z = _block_z(_renders(mi, scene, integrator, 8100, k=64, spp=4), ref)
+        assert not _passes(z, z.size), np.abs(z).max()

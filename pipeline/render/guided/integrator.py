@@ -52,10 +52,15 @@ vertex added to the pixel's sample, the guide's and the BSDF's pdfs of the direc
 alpha is 0), ``glossy`` (the BSDF has a glossy lobe) and ``picked`` (the guide, not the BSDF,
 sampled the direction).
 
-Cost: the first bounce is peeled off the loop and carries the guide's work; the loop body
-carries it too only when the scene has delta-only BSDFs (a chain can put the first non-specular
-vertex deeper). Otherwise the loop is Mitsuba's ``path`` body, and guiding costs only at the first
-bounce (``bench guided``).
+Cost: the guided vertex is peeled off the loop and carries the guide's work. In a scene with
+delta-only BSDFs a chain can put it deeper: a short loop first follows each path along its
+delta vertices (plain path tracing), and the guided vertex comes after it. The loop is Mitsuba's
+``path`` body, and guiding costs only at the guided vertex (``bench guided``), unless the guide
+is used at every vertex. A per-pixel guide takes each pixel's first ``floor(alpha spp)``
+samples (``coherent``; the mixture then uses that share as its alpha: multi-sample MIS with the
+balance heuristic, unbiased as the one-sample form is), so that whole SIMD packets take one
+technique and skip the other's BSDF call; a BSDF-sampled direction's value is its weight times
+its pdf (no second evaluation) unless a scene's blend BSDF returns one component's pdf.
 
 The pixel index of each camera sample is taken from ``sample_rays``: this class overrides it,
 computes ``row = y * width + x`` from the discrete film position of each sample (clamped to the
@@ -108,7 +113,13 @@ def _integrator_class() -> type:
             super().__init__(props)
             self._guide: DirectionGuide | None = None
             self._pixel: Any = None
+            self._sample_index: Any = None
+            self._spp = 1
+            self.coherent = True
+            """True: a per-pixel guide takes the first ``floor(alpha * spp)`` samples of each
+            pixel and the BSDF the rest (see the module docstring); False: a coin per sample."""
             self._nee_uses_mixture = True  # False: a deliberately biased variant (tests only)
+            self._mixture_uses_share = True  # False: the same, for coherent picks (tests only)
             self.record: bool | str = False
             self.guide_depth = 0
             """Guide (and, with ``record = "all"``, record) only vertices of depth below this
@@ -133,13 +144,23 @@ def _integrator_class() -> type:
         def sample_rays(self, scene: Any, sensor: Any, sampler: Any) -> Any:
             ray, weight, pos = super().sample_rays(scene, sensor, sampler)
             self._pixel = None
+            self._sample_index = None
             g = self._guide
             if g is not None and g.per_pixel:
                 w, h = (int(v) for v in sensor.film().size())
                 if (w, h) != (g.width, g.height):
                     raise ValueError(f"guide is {g.width} x {g.height}, film is {w} x {h}")
                 self._pixel = film_pixel(pos, w, h)
+                # ADIntegrator lays a pass out pixel-major: lane = pixel * spp + sample.
+                self._spp = int(sampler.sample_count())
+                self._sample_index = dr.arange(mi.UInt32, dr.width(pos)) % self._spp
             return ray, weight, pos
+
+        def _weight_is_value(self, scene: Any) -> bool:
+            """True if every BSDF of the scene returns, with a sampled direction, the pdf of
+            all its lobes and ``weight = value / pdf`` (so ``weight * pdf`` is the value
+            ``eval_pdf`` would give); a blend returns its chosen component's."""
+            return not any("BlendBSDF" in str(shape.bsdf()) for shape in scene.shapes())
 
         def _chains_possible(self, scene: Any) -> bool:
             """True if some BSDF of the scene is delta-only (mirrors, smooth glass): then the
@@ -164,17 +185,22 @@ def _integrator_class() -> type:
             record_all = self.record == "all"
             record = bool(self.record)
             all_v = guided and bool(getattr(g, "all_vertices", False))
-            # The guided vertex is the first hit unless a delta chain comes first: the first
-            # bounce is peeled off the loop, and the loop body carries the guide's work only if
-            # the scene has delta-only BSDFs (otherwise it is Mitsuba's path, at its cost) or the
-            # guide is used at every vertex.
-            deeper = (guided or record) and (all_v or record_all
-                                             or self._chains_possible(scene))
+            # The guided vertex is the first hit unless a delta chain comes first: a short
+            # pre-loop follows such chains (scenes with delta-only BSDFs), the guided vertex is
+            # peeled off, and the loop after it is Mitsuba's path body, at its cost. Only a guide
+            # used at every vertex (or records of every vertex) puts its work in the loop.
+            deeper = (guided or record) and (all_v or record_all)
+            chains = (guided or record) and not deeper and self._chains_possible(scene)
             n_lanes = dr.width(ray.o)
             depth_cap = max(1, int(self.max_depth)) if self.max_depth > 0 else 64
             if self.guide_depth > 0:
                 depth_cap = min(depth_cap, int(self.guide_depth))
+            index = self._sample_index
+            coherent = (guided and self.coherent and g.per_pixel and not all_v
+                        and index is not None and dr.width(index) == n_lanes)
             self._call = {"all_vertices": all_v, "record_all": record_all,
+                          "coherent": coherent, "sample_index": index, "spp": self._spp,
+                          "weight_is_value": self._weight_is_value(scene),
                           "diffuse_only": guided and bool(getattr(g, "diffuse_only", False)),
                           "lane": dr.arange(mi.UInt32, n_lanes), "depth_cap": depth_cap}
             if record_all:
@@ -202,7 +228,31 @@ def _integrator_class() -> type:
                 mi.Point3f(0.0), mi.Vector3f(0.0), mi.Float(0.0), mi.Spectrum(0.0),
                 mi.Spectrum(0.0), mi.Bool(False),
             )
-            state = self._bounce(scene, sampler, pixel, guided, record, *state)
+            si = None
+            if chains:
+                si = scene.ray_intersect(state[0], ray_flags=mi.RayFlags.All, coherent=True,
+                                         active=state[5])
+
+                def on_delta(smp: Any, si: Any, *s: Any) -> Any:
+                    smooth = mi.has_flag(si.bsdf().flags(), mi.BSDFFlags.Smooth)
+                    return s[5] & si.is_valid() & ~smooth
+
+                def along(smp: Any, si: Any, *s: Any) -> tuple:
+                    s = self._bounce(scene, smp, pixel, False, False, *s, si=si)
+                    return (smp, scene.ray_intersect(s[0], ray_flags=mi.RayFlags.All,
+                                                     coherent=False, active=s[5]), *s)
+
+                sampler, si, *state = dr.while_loop(
+                    state=(sampler, si, *state), cond=on_delta, body=along,
+                    labels=("sampler", "si", "ray", "depth", "L", "beta", "eta", "active",
+                            "valid_ray", "on_chain", "prev_si", "prev_pdf", "prev_delta",
+                            "rec_p", "rec_wo", "rec_pdf", "rec_L", "rec_beta", "rec_valid"),
+                    label="guided-chain", max_iterations=self.max_depth)
+                # A lane that Russian roulette or a zero throughput stopped on the chain can
+                # carry beta = 0 * inf = NaN; the guided vertex below runs on every lane, and
+                # its masked terms (0) times NaN would be NaN.
+                state[3] = dr.select(state[5], state[3], 0.0)
+            state = self._bounce(scene, sampler, pixel, guided, record, *state, si=si)
             if record_all:
                 # The first bounce's scatters make the buffers dirty, and a symbolic loop that
                 # scatters into dirty buffers evaluates them first: evaluate the first bounce's
@@ -254,12 +304,14 @@ def _integrator_class() -> type:
                     ray: Any, depth: Any, L: Any, beta: Any, eta: Any, active: Any,
                     valid_ray: Any, on_chain: Any, prev_si: Any, prev_pdf: Any,
                     prev_delta: Any, rec_p: Any, rec_wo: Any, rec_pdf: Any, rec_L: Any,
-                    rec_beta: Any, rec_valid: Any) -> tuple:
-            """One vertex of the path (the body of Mitsuba's ``path`` loop, plus the guide)."""
+                    rec_beta: Any, rec_valid: Any, si: Any = None) -> tuple:
+            """One vertex of the path (the body of Mitsuba's ``path`` loop, plus the guide);
+            ``si``: the ray's intersection, if already found."""
             g = self._guide
             ctx = mi.BSDFContext()
-            si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All,
-                                     coherent=(depth == 0), active=active)
+            if si is None:
+                si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All,
+                                         coherent=(depth == 0), active=active)
 
             # ---- emitter hit by the previous sampled direction (MIS with NEE) ----
             ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
@@ -289,9 +341,16 @@ def _integrator_class() -> type:
             g_here = mi.Bool(False)
             a_here = mi.Float(0.0)
             gctx = None
+            n_guide = None
             if guided:
                 gctx = g.at(si, pixel, where)
                 a_here = dr.select(where, g.alpha_at(gctx, where), 0.0)
+                if call["coherent"]:
+                    # floor(alpha spp) of the pixel's spp samples take the guide: the mixture's
+                    # alpha is that share (balance-heuristic multi-sample MIS, unbiased).
+                    n_guide = dr.floor(a_here * call["spp"])
+                    if self._mixture_uses_share:
+                        a_here = n_guide * (1.0 / call["spp"])
                 g_here = where & (a_here > 0.0)
 
             # ---- next-event estimation ----
@@ -308,20 +367,33 @@ def _integrator_class() -> type:
 
             # ---- direction sampling: BSDF, or the guide/BSDF mixture ----
             s_sel = sampler.next_1d()
+            pick = mi.Bool(False)
+            if guided:
+                if n_guide is not None:
+                    pick = g_here & (mi.Float(call["sample_index"]) < n_guide)
+                else:
+                    pick = g_here & (s_sel < a_here)
+            # A lane the guide samples needs no BSDF sample: with coherent picks, whole SIMD
+            # packets skip the BSDF's sampling call (and below, its evaluation).
             bs, bsdf_weight = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(),
-                                          active_next)
+                                          active_next & ~pick)
             wo = si.to_world(bs.wo)
             next_pdf = mi.Float(bs.pdf)
             next_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
             next_eta = mi.Float(bs.eta)
             if guided:
-                pick = g_here & (s_sel < a_here)
                 s_leaf = sampler.next_1d()
                 s_uv = sampler.next_2d()
                 wo = dr.select(pick, g.sample(gctx, s_leaf, s_uv, pick), wo)
                 next_delta &= ~pick
                 mixed = g_here & ~next_delta
-                f_mix, pb_mix = bsdf.eval_pdf(ctx, si, si.to_local(wo), mixed)
+                if call["weight_is_value"]:
+                    # A BSDF-sampled direction has its value already: weight * pdf.
+                    f_mix, pb_mix = bsdf.eval_pdf(ctx, si, si.to_local(wo), mixed & pick)
+                    f_mix = dr.select(pick, f_mix, bsdf_weight * bs.pdf)
+                    pb_mix = dr.select(pick, pb_mix, bs.pdf)
+                else:
+                    f_mix, pb_mix = bsdf.eval_pdf(ctx, si, si.to_local(wo), mixed)
                 pg_mix = g.pdf(gctx, wo, mixed)
                 p_mix = a_here * pg_mix + (1.0 - a_here) * pb_mix
                 w_mix = dr.select(p_mix > 0.0, f_mix / p_mix, 0.0)

@@ -83,9 +83,8 @@ class PixelGuide:
         p = int(width) * int(height)
         if isinstance(dist, LeafDistribution):
             dist = LeafDistributionDr(dist)
-        if dr.width(dist.cdf) != p * dist.n_leaves:
-            raise ValueError(f"the guide must have {p} rows (width * height), "
-                             f"got {dr.width(dist.cdf) // dist.n_leaves}")
+        if dist.pixels != p:
+            raise ValueError(f"the guide must have {p} rows (width * height), got {dist.pixels}")
         n = np.broadcast_to(np.asarray(normals, dtype=np.float64), (p, 3))
         norm = np.linalg.norm(n, axis=1, keepdims=True)
         if not np.all(np.isfinite(n)) or np.any(norm == 0):
