@@ -1,7 +1,8 @@
 """What a tracer launch of the learned field costs beside its rays: warm launches of 1,024 to
 2^18 lanes of the incident radiance tracer (depth 7) from first hits of a scene at 256 px, in
 uniform directions above each hit (``docs/algorithm2.md``). A ``dr.freeze`` of the launch is
-tried last (Mitsuba 3.9.1 / Dr.Jit 1.5 refuse to record the path integrator).
+tried last: Mitsuba 3.9.1 / Dr.Jit 1.5 refuse to record the path integrator, and the
+refusal (a C++ exception) ends the process.
 Usage: ``PYTHONPATH=. python tools/pilots/launch_cost.py SCENE``."""
 
 from __future__ import annotations
