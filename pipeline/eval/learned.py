@@ -141,16 +141,15 @@ class Ours(Method):
             run.extra = {"gate": "path", "gate_reason": f"Algorithm 2 predicted {predicted:.3g}"
                          f" s > {limit:.3g} s", "learned_predicted_s": predicted}
             return run
-        # A scene's headroom is measured once an evaluation: later runs (repeats, budgets)
-        # decide from it without probing again.
         # Without the gate (``--no-gate``) no measured cost decides: the headroom is not probed.
-        room = ec.shared.get("headroom")
+        # With it, a scene's headroom is measured once an evaluation: later runs (repeats,
+        # budgets) decide from it without probing again.
         if not ec.guide.gate:
             room = {"best_ratio": None, "cost_floor": None, "prior": [], "seconds": 0.0}
-        elif room is None:
-            room = ec.shared["headroom"] = headroom(ec, seed)
+        elif "headroom" in ec.shared:
+            room = {**ec.shared["headroom"], "prior": [], "seconds": 0.0, "cached": True}
         else:
-            room = {**room, "prior": [], "seconds": 0.0, "cached": True}
+            room = ec.shared["headroom"] = headroom(ec, seed)
         if ec.guide.gate and room["best_ratio"] * room["cost_floor"] > 1.0 - MIN_HEADROOM:
             run = render_budget(ec.mi, ec.scene, ec.path_integrator(), budget_s, seed, t_start,
                                 on_round=on_round)

@@ -93,6 +93,8 @@ class EvalStage(Stage):
         evaluate_scene(spec, ctx.out_dir, ctx.manifest.eval, run, cache)
 
     def finalize(self, manifest: Manifest, outputs: StageOutputs) -> None:
+        from pipeline.eval.report.data import budget_heads
+
         reports = {tid: json.loads((f / "report.json").read_text())
                    for tid, f in sorted(outputs.tasks.items())}
         summary: dict[str, Any] = {"manifest": manifest.name, "scenes": {}}
@@ -105,11 +107,8 @@ class EvalStage(Stage):
             baseline = {n: info["baseline"] for info in apps.values() for n in info["methods"]}
             rows = {}
             budgets = rep["budgets"]
-            cal = rep.get("budget_spp") or {}
-            spp = (dict(zip(cal["seconds"], cal["spp"], strict=True)) if cal else {})
             lines += [f"## {tid}", "", "| method | baseline | "
-                      + " | ".join(f"{spp[b]} spp ({b:.3g} s)" if b in spp else f"{b:g} s"
-                                   for b in budgets)
+                      + " | ".join(budget_heads(rep, budgets))
                       + " | unbiased |", "|---|---|" + "---:|" * len(budgets) + "---|"]
             for name, entries in rep["methods"].items():
                 base_name = baseline.get(name, "pt")
@@ -134,7 +133,8 @@ class EvalStage(Stage):
                 lines.append(f"| {name} | {base_name} | " + " | ".join(cells) + " | "
                              + ("-" if ok is None else ("passed" if ok else "REJECTED")) + " |")
             lines.append("")
-            summary["scenes"][tid] = {"budgets": budgets, "budget_spp": cal.get("spp"),
+            summary["scenes"][tid] = {"budgets": budgets,
+                                      "budget_spp": (rep.get("budget_spp") or {}).get("spp"),
                                       "methods": rows,
                                       "reference": rep["reference"]}
         atomic_write_json(Path(outputs.root) / "summary.json", summary)

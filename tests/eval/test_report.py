@@ -148,3 +148,11 @@ def test_write_report_checks_before_writing(case, tmp_path):
     with pytest.raises(ValueError, match="negative or non-finite"):
         write_report(tmp_path, report, images, reference, {"ours": -np.ones((4, 4))}, PIXEL)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_budget_heads_name_path_tracer_samples_where_the_report_has_them():
+    from pipeline.eval.report.data import budget_heads
+
+    assert budget_heads({"budgets": [5.0, 20.0]}, [5.0, 20.0]) == ["5 s", "20 s"]
+    rep = {"budget_spp": {"spp": [350, 1400], "seconds": [22.05, 88.2]}}
+    assert budget_heads(rep, [22.05, 88.2]) == ["350 spp (22.1 s)", "1400 spp (88.2 s)"]

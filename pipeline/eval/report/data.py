@@ -64,6 +64,16 @@ def json_ready(obj: Any, where: str) -> Any:
     raise TypeError(f"{where}: a {type(obj).__name__} is not JSON-serializable")
 
 
+def budget_heads(report: Mapping[str, Any], budgets: Iterable[float]) -> list[str]:
+    """A table column head per budget: ``N spp (T s)`` where the report's budgets are in
+    path-tracer samples (``budget_spp``), else ``T s``."""
+    cal = report.get("budget_spp") or {}
+    spp_of = dict(zip((number(x) for x in cal.get("seconds", [])), cal.get("spp", []),
+                      strict=True))
+    return [f"{spp_of[number(b)]} spp ({number(b):.3g} s)" if number(b) in spp_of
+            else f"{number(b):g} s" for b in budgets]
+
+
 def number(v: Any) -> float:
     """A report number back as a float ("inf" strings included; anything else is NaN)."""
     try:

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.eval.report.data import BASELINE, REFERENCE, number
+from pipeline.eval.report.data import BASELINE, REFERENCE, budget_heads, number
 from pipeline.eval.report.figures import (
     ERROR_COLORMAP,
     ERROR_RANGE,
@@ -148,15 +148,12 @@ def markdown(report: Mapping[str, Any], names: list[str], images: set[str],
         name: {number(e["budget_s"]): e for e in entries}
         for name, entries in report["methods"].items()
     }
-    cal = report.get("budget_spp") or {}
-    spp_of = dict(zip((number(x) for x in cal.get("seconds", [])), cal.get("spp", []),
-                      strict=True))
+    cal = report.get("budget_spp")
     if cal:
         lines[-1:-1] = [f"- budgets in path-tracer samples: {', '.join(map(str, cal['spp']))} "
                         f"spp, at {_g(cal['s_per_spp'] * 1e3)} ms a sample a pixel (median of "
                         f"{len(cal['round_s'])} warm rounds of {cal['round_spp']} spp)"]
-    head = "| method | " + " | ".join(f"{spp_of[b]} spp ({b:.3g} s)" if b in spp_of
-                                      else f"{b:g} s" for b in budgets) + " |"
+    head = "| method | " + " | ".join(budget_heads(report, budgets)) + " |"
     rule = "|---|" + "---:|" * len(budgets)
     apps = report.get("applications") or {"render": {"baseline": BASELINE,
                                                       "methods": list(cells)}}
