@@ -10,14 +10,18 @@ WORKERS ?=
 OUT ?=
 RUNARGS := --manifest $(MANIFEST) $(if $(WORKERS),--workers $(WORKERS)) $(if $(OUT),--out $(OUT))
 
-.PHONY: setup llvm smoke run scenes groundtruth train-r train-q eval eval-scene import-scene base-scenes test \
+.PHONY: setup llvm browser smoke run scenes groundtruth train-r train-q eval eval-scene import-scene base-scenes test \
         test-fast lint bench-tracer bench-groundtruth bench-guided validate clean eval-learned eval-applications \
-        ship-checkpoint render
+        ship-checkpoint render report-html
 
 setup: $(STAMP) llvm
 
 llvm:
 	@bash tools/ensure-llvm.sh
+
+# Headless Chromium for the viewer's browser test (selenium comes with the dev extra).
+browser:
+	@bash tools/ensure-chromium.sh
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 10))' || \
@@ -61,6 +65,11 @@ eval-scene: setup
 	@test -n "$(SCENE)" -a -n "$(DIR)" || { echo "usage: make eval-scene SCENE=... DIR=... [BUDGETS=10,30,60]" >&2; exit 2; }
 	$(PY) -m pipeline eval-scene --scene "$(SCENE)" --out "$(DIR)" --budgets $(BUDGETS)
 
+# The viewer of eval report folders or of an eval stage folder, rewritten: make report-html DIR=runs/smoke/eval
+report-html: setup
+	@test -n "$(DIR)" || { echo "usage: make report-html DIR=..." >&2; exit 2; }
+	$(PY) -m pipeline report-html "$(DIR)"
+
 # The learned method's equal-time tables, NEE on and off (scenegen, then eval; about 70 minutes
 # on 2 cores): runs/learned and runs/learned-nee-off.
 eval-learned: setup
@@ -96,7 +105,7 @@ base-scenes: setup
 validate: setup
 	$(PY) -m pipeline validate --manifest $(MANIFEST)
 
-test: setup
+test: setup browser
 	$(PY) -m ruff check pipeline tests tools
 	$(PY) -m pytest -q tests
 

@@ -5,6 +5,7 @@
     validate  --manifest M   check a manifest and print it with defaults filled in
     bench     tracer ...     benchmarks that print JSON (see pipeline.bench)
     eval-scene --scene F     one scene: every method at every time budget, one report
+    report-html DIR...       rewrite the HTML viewer of eval report folders
 
 Exit codes: 0 success, 1 some tasks failed, 2 bad input (manifest, option, file), 130 interrupted.
 """
@@ -171,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_OK
         if args.command == "bench":
             return args.bench_func(args)
-        if args.command == "eval-scene":
+        if args.command in ("eval-scene", "report-html"):
             return args.eval_func(args)
         if args.command == "render":
             return args.render_func(args)

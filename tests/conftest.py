@@ -7,6 +7,8 @@ fresh clone does not have. Tests reach them only through ``shared_scenes`` (the 
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -67,6 +69,17 @@ def _one_torch_thread(request):
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="session")
+def smoke_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+    """``python -m pipeline run`` on manifests/smoke.yaml, once a session: (run folder, the
+    finished process). Shared by the end-to-end test of the command line and the viewer's."""
+    out = tmp_path_factory.mktemp("smoke") / "o"
+    r = subprocess.run([sys.executable, "-m", "pipeline", "run", "--manifest",
+                        "manifests/smoke.yaml", "--out", str(out)], capture_output=True,
+                       text=True, cwd=ROOT, timeout=900)
+    return out, r
 
 
 @pytest.fixture(scope="session")

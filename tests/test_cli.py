@@ -22,8 +22,8 @@ def test_help_everywhere(repo_root, args):
 
 
 @pytest.mark.slow
-def test_run_smoke_says_which_stages_ran(repo_root, tmp_path):
-    r = _cli(repo_root, "run", "--manifest", "manifests/smoke.yaml", "--out", str(tmp_path / "o"))
+def test_run_smoke_says_which_stages_ran(repo_root, smoke_run, tmp_path):
+    root, r = smoke_run
     assert r.returncode == 0, r.stderr
     assert "stages run:" in r.stdout
     from pipeline.stages import IMPLEMENTED, STAGE_ORDER
@@ -32,7 +32,7 @@ def test_run_smoke_says_which_stages_ran(repo_root, tmp_path):
     if missing:
         assert "not implemented yet (not run): " + ", ".join(missing) in r.stdout
     # The eval stage: one report per test scene and a summary listing every method.
-    summary = json.loads((tmp_path / "o" / "eval" / "summary.json").read_text())
+    summary = json.loads((root / "eval" / "summary.json").read_text())
     (scene,) = summary["scenes"].values()
     assert set(scene["methods"]) == {"pt", "sdtree", "oracle-d1", "oracle-d2", "oracle-d3",
                                      "samples"}
@@ -44,7 +44,6 @@ def test_run_smoke_says_which_stages_ran(repo_root, tmp_path):
     from pipeline.manifest import load_manifest, parse_manifest
     from pipeline.runner.task import task_hash
 
-    root = tmp_path / "o"
     resolved = yaml.safe_load((root / "manifest.resolved.yaml").read_text())
     assert (parse_manifest(resolved).model_dump()
             == load_manifest(repo_root / "manifests/smoke.yaml").model_dump())

@@ -44,6 +44,15 @@ def _bench_guided(args: argparse.Namespace) -> int:
                    f"path {r['path_s_per_spp'] * 1e3:.2f} ms/spp, ratio {r['ratio']:.3f}")
 
 
+def _bench_viewer(args: argparse.Namespace) -> int:
+    from pipeline.bench.viewer import bench_viewer
+
+    r = bench_viewer(args.page, args.index)
+    return _report(args, r, f"{r['page']}: first image {r['first_image_s']:.3f} s, flip "
+                   f"median {r['flip_s_median']:.3f} s (max {r['flip_s_max']:.3f} s) over "
+                   f"{r['images']} images, error view {r['error_view_s']:.3f} s")
+
+
 def _bench_sdtree(args: argparse.Namespace) -> int:
     from pipeline.bench.sdtree import bench_sdtree, parse_configs
 
@@ -410,3 +419,12 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
                      "noise of the comparison)")
     f10.add_argument("--json", action="store_true", help="print the result as JSON")
     f10.set_defaults(bench_func=_bench_fig10)
+    vw = bsub.add_parser(
+        "viewer", help="how fast a report's HTML viewer opens and flips, in headless Chromium",
+        description="Times a scene's report.html from file:// in headless Chromium: the first "
+                    "image shown, every flip to the next image, the error view; with --index, "
+                    "an eval stage's index page's load.")
+    vw.add_argument("--page", required=True, help="a scene's report.html")
+    vw.add_argument("--index", default=None, help="an eval stage's report.html")
+    vw.add_argument("--json", action="store_true", help="print the result as JSON")
+    vw.set_defaults(bench_func=_bench_viewer)

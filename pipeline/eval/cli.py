@@ -33,6 +33,14 @@ def add_eval_scene_parser(sub: argparse._SubParsersAction) -> None:
                         defaults={"max_depth": RenderConfig().max_depth})
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(eval_func=run_eval_scene)
+    p = sub.add_parser(
+        "report-html", help="(re)write the HTML viewer of eval report folders",
+        description="Rewrite report.html and the pixel scripts under view/ of each folder "
+        "from its report.json and images/*.exr (a report written before the viewer, or "
+        "after it changed); an eval stage folder gets its index page too.")
+    p.add_argument("folders", type=Path, nargs="+", help="eval-scene --out folders, or an "
+                   "eval stage folder (with summary.json)")
+    p.set_defaults(eval_func=run_report_html)
 
 
 def run_eval_scene(args: argparse.Namespace) -> int:
@@ -47,4 +55,21 @@ def run_eval_scene(args: argparse.Namespace) -> int:
     if failed:
         print(f"unbiasedness test rejected: {', '.join(failed)}")
     print(f"report: {Path(args.out).resolve() / 'report.md'}")
+    print(f"viewer: {Path(args.out).resolve() / 'report.html'}")
+    return EXIT_OK
+
+
+def run_report_html(args: argparse.Namespace) -> int:
+    from pipeline.eval.report.html import rewrite_pages, write_index_page
+    from pipeline.eval.stage import index_scenes
+
+    for folder in args.folders:
+        scenes = index_scenes(folder) if (folder / "summary.json").is_file() else None
+        if scenes is None:
+            print(rewrite_pages(folder).resolve())
+            continue
+        for _, sub, _ in scenes:
+            rewrite_pages(sub)
+        title = f"Evaluation: {folder.resolve().parent.name}"
+        print(write_index_page(folder, title, scenes).resolve())
     return EXIT_OK

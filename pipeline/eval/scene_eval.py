@@ -213,6 +213,7 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
     app_of = {m.name: m.application for m in methods}
     unavailable: dict[str, str] = {}
     results, finals, tests, squares = [], {}, {}, {}
+    earlier: dict[str, dict[int, np.ndarray]] = {}  # name -> budget index -> repeat 0's image
     spp_cal = None
     if o.budget_spp:  # budgets in path-tracer samples: timed now, on this film, warm
         from pipeline.eval.budget import spp_budgets
@@ -265,6 +266,8 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
                                               0.0),
                            "rounds": len(done.rounds), "spp_round": done.spp_round,
                            "preprocess_s": done.preprocess_s, "repeat": r, **done.extra}))
+                if r == 0 and not last:
+                    earlier.setdefault(m.name, {})[bi] = img
                 if last:
                     # Every repeat's rounds are independent draws of the same unbiased
                     # estimator: the test pools them (more samples see more of a heavy tail).
@@ -339,7 +342,7 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
                "applications": applications, "unavailable": unavailable})
     extra_refs = {"reference-irradiance": ref_means["irradiance"]} if "irradiance" in refs else {}
     written = report.write_report(out, rep, finals, ref_mean, squares, pixel,
-                                  references=extra_refs,
+                                  references=extra_refs, budget_images=earlier,
                                   image_reference={n: applications[a]["reference_image"]
                                                    for n, a in app_of.items()
                                                    if a in applications})

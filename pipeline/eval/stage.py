@@ -4,9 +4,10 @@ Each task runs ``scene_eval.evaluate_scene`` (reference, every method at every b
 report) into its task folder. The tasks are timed, so they run one at a time in the main process
 with every core (``exclusive``), whatever ``--workers`` says. References are cached in
 ``<run>/eval/.reference-cache/`` by (scene, resolution, spp, depth), across reruns. ``finalize``
-writes ``summary.json`` and ``summary.md``: per scene and budget each method's rMSE and its ratio
-to its baseline (``pt``; for the preview and irradiance methods, their application's Monte Carlo
-image), and each method's unbiasedness test.
+writes ``summary.json``, ``summary.md`` and ``report.html`` (an index of the scenes' viewers):
+per scene and budget each method's rMSE and its ratio to its baseline (``pt``; for the preview
+and irradiance methods, their application's Monte Carlo image), and each method's unbiasedness
+test.
 """
 
 from __future__ import annotations
@@ -139,3 +140,14 @@ class EvalStage(Stage):
                                       "reference": rep["reference"]}
         atomic_write_json(Path(outputs.root) / "summary.json", summary)
         atomic_write_text(Path(outputs.root) / "summary.md", "\n".join(lines) + "\n")
+        from pipeline.eval.report.html import write_index_page
+
+        write_index_page(outputs.root, f"Evaluation: {manifest.name}",
+                         [(tid, outputs.tasks[tid], rep) for tid, rep in reports.items()])
+
+
+def index_scenes(root: str | Path) -> list[tuple[str, Path, dict[str, Any]]]:
+    """(task id, report folder, report) of every scene of the eval stage folder ``root``."""
+    outputs = StageOutputs.load(Path(root).parent, Path(root).name)
+    return [(tid, Path(f), json.loads((Path(f) / "report.json").read_text()))
+            for tid, f in sorted(outputs.tasks.items())]

@@ -1,6 +1,7 @@
 """``write_report``: every file of a scene's report, each written atomically, under one folder.
 
-- ``images/<name>.exr``: float32 RGB, layer "rgb" (channels rgb.R, rgb.G, rgb.B; read back with
+- ``images/<name>.exr`` (the largest budget; ``images/<name>.b<k>.exr`` budget k's, the first
+  repeat's): float32 RGB, layer "rgb" (channels rgb.R, rgb.G, rgb.B; read back with
   ``pipeline.storage.exr.read_layer(path, "rgb")``). Non-finite pixels are written as 0 (EXR
   writes refuse them) and counted in ``report["figures"]["nonfinite_pixels"]``.
 - ``images/<name>.png``: tone-mapped 8-bit sRGB (``pipeline.imaging.tonemap``), the same for
@@ -9,6 +10,8 @@
   with applications, ``error_vs_time_<application>.png`` and ``side_by_side_<application>.png``
   (each method's image over its false-colour error, beside the application's reference).
 - ``report.md``: the summary (``markdown``).
+- ``report.html`` and ``view/<name>[.b<k>].js``: the viewer and each image's pixels for it
+  (``html``), every budget's image of a method beside the largest's.
 - ``report.json``: last, so that its presence means the report is complete.
 """
 
@@ -35,6 +38,7 @@ from pipeline.eval.report.figures import (
     guide_range,
     side_by_side,
 )
+from pipeline.eval.report.html import view_key, write_scene_page, write_view_data
 from pipeline.eval.report.markdown import markdown
 from pipeline.imaging import NONFINITE_RGB, tonemap
 from pipeline.storage.atomic import atomic_write_json, atomic_write_text
@@ -52,7 +56,9 @@ def _rgb(name: str, image: Any) -> np.ndarray:
 def write_report(out_dir: str | Path, report: Mapping[str, Any], images: Mapping[str, np.ndarray],
                  reference: np.ndarray, guide_squares: Mapping[str, np.ndarray],
                  pixel: tuple[int, int], references: Mapping[str, np.ndarray] | None = None,
-                 image_reference: Mapping[str, str] | None = None) -> dict[str, Any]:
+                 image_reference: Mapping[str, str] | None = None,
+                 budget_images: Mapping[str, Mapping[int, np.ndarray]] | None = None
+                 ) -> dict[str, Any]:
     """Write the report of one scene under ``out_dir`` (files in the module docstring).
 
     ``images``: name -> (H, W, 3) final image of the method; ``reference``: (H, W, 3), finite;
@@ -62,7 +68,9 @@ def write_report(out_dir: str | Path, report: Mapping[str, Any], images: Mapping
 
     ``references``: further reference images by name (e.g. "reference-irradiance"), written
     as the reference is; ``image_reference``: method name -> the reference its error image is
-    against (default ``reference``). With ``report["applications"]``, each application gets
+    against (default ``reference``). ``budget_images``: name -> budget index -> the method's
+    image at that smaller budget (``images/<name>.b<index>.exr``; ``images`` holds the largest
+    budget's). With ``report["applications"]``, each application gets
     its own ``error_vs_time`` plot (``error_vs_time_<application>.png``; the renders keep
     ``error_vs_time.png``).
     """
@@ -97,6 +105,16 @@ def write_report(out_dir: str | Path, report: Mapping[str, Any], images: Mapping
     for name, ref_name in against.items():
         if ref_name not in all_refs:
             raise ValueError(f"image {name!r}: no reference {ref_name!r}")
+    earlier: dict[str, dict[int, np.ndarray]] = {}
+    n_budgets = len(report["budgets"])
+    for name, by_budget in (budget_images or {}).items():
+        if name not in images:
+            raise ValueError(f"image {name!r} at a smaller budget, but none at the largest")
+        for k, image in by_budget.items():
+            if not 0 <= int(k) < n_budgets - 1 or _rgb(name, image).shape != reference.shape:
+                raise ValueError(f"image {name!r} at budget index {k}: expected an index below "
+                                 f"{n_budgets - 1} and the reference's shape {reference.shape}")
+            earlier.setdefault(name, {})[int(k)] = np.asarray(image, dtype=np.float32)
     squares: dict[str, np.ndarray] = {}
     for name, square in guide_squares.items():
         check_name(name)
@@ -137,6 +155,10 @@ def write_report(out_dir: str | Path, report: Mapping[str, Any], images: Mapping
         shown[name] = (tonemap(arr), false_colour(err, *ERROR_RANGE, ERROR_COLORMAP))
         write_image(out / "images" / f"{name}.png", shown[name][0])
         write_image(out / "errors" / f"{name}.png", shown[name][1])
+    for name, by_budget in earlier.items():
+        for k, arr in by_budget.items():
+            write_exr(out / "images" / f"{name}.b{k}.exr",
+                      {EXR_LAYER: np.where(np.isfinite(arr), arr, np.float32(0.0))})
     for name, sq in squares.items():
         write_image(out / "guides" / f"{name}.png", guide_image(sq, vrange))
     apps = report.get("applications") or {}
@@ -155,7 +177,15 @@ def write_report(out_dir: str | Path, report: Mapping[str, Any], images: Mapping
             side_by_side(out / file, f"{report['scene']}: {app}", cols)
     else:
         error_vs_time(out / "error_vs_time.png", written)
+    for ref_name, ref_img in all_refs.items():
+        write_view_data(out, ref_name, ref_img)
+    for name, image in images.items():
+        write_view_data(out, name, image)
+    for name, by_budget in earlier.items():
+        for k, arr in by_budget.items():
+            write_view_data(out, view_key(name, k), arr)
     atomic_write_text(out / "report.md",
                       markdown(written, names, set(images), set(squares), nonfinite))
+    write_scene_page(out, written)
     atomic_write_json(out / "report.json", written)
     return written
