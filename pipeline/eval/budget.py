@@ -8,7 +8,9 @@ still fits in the budget, about ``target_rounds`` of them; the round time is re-
 every round. At least ``min_rounds`` rounds are always rendered (the unbiasedness test needs a
 between-round variance), so a tiny budget can be overrun; the measured time is what is
 reported. The calibration renders are the same estimator's samples, their sizes chosen by the
-clock alone: they are kept in the image as ``prior`` (not in the between-round statistics).
+clock alone: they are kept in the image as ``prior`` (not in the between-round statistics),
+and so is a last, smaller render in the time a whole round no longer fits in
+(``extra["tail_spp"]``).
 """
 
 from __future__ import annotations
@@ -76,6 +78,11 @@ def render_image(mi: Any, scene: Any, integrator: Any, spp: int, seed: int) -> n
     return out
 
 
+TAIL_MARGIN = 0.9
+"""The last render of a budget is sized to this share of the time left (its cost per sample
+is the last round's, which a smaller render does not quite reach)."""
+
+
 def render_budget(mi: Any, scene: Any, integrator: Any, budget_s: float, seed: int,
                   t_start: float, *, min_rounds: int = 2, target_rounds: int = 8,
                   max_spp: int = 1 << 16, calibration_share: float = 0.03,
@@ -123,7 +130,20 @@ def render_budget(mi: Any, scene: Any, integrator: Any, budget_s: float, seed: i
         k += 1
         if on_round is not None:
             on_round(len(rounds), spp_round)
-    return BudgetRun(rounds, spp_round, time.perf_counter() - t_start, t_pre, prior=prior)
+    # The time a whole round no longer fits in: one last, smaller render of the same estimator
+    # (its size chosen by the clock alone, kept in the image as the calibration is). Without it
+    # a run ends anywhere up to a round short, and two runs of one estimator at equal time
+    # differ by up to a round's spp (an eighth of the budget).
+    left = budget_s - (time.perf_counter() - t_start)
+    s_spp = max((t_round - fixed) / spp_round, t_spp * 0.5, 1e-9)
+    tail = int(min(TAIL_MARGIN * (left - fixed) / s_spp, max_spp))
+    extra = {}
+    if len(rounds) >= min_rounds and tail >= 1:
+        prior.append((tail, render_image(mi, scene, integrator, tail,
+                                         uint32_seed(seed, "tail"))))
+        extra["tail_spp"] = tail
+    return BudgetRun(rounds, spp_round, time.perf_counter() - t_start, t_pre, prior=prior,
+                     extra=extra)
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,10 @@ def test_rounds_fill_the_budget_with_about_target_rounds(mi):
     assert 2 <= len(run.rounds) <= 16
     assert all(r.shape == (16, 16, 3) for r in run.rounds)
     spp_prior = [n for n, _ in run.prior]
-    assert spp_prior[0] == 1 and spp_prior[1:] == [4 ** k for k in range(1, len(spp_prior))]
+    tail = run.extra.get("tail_spp")
+    calibration = spp_prior[:-1] if tail else spp_prior
+    assert tail is None or (spp_prior[-1] == tail and 1 <= tail)
+    assert calibration[0] == 1 and calibration[1:] == [4 ** k for k in range(1, len(calibration))]
     assert run.spp == run.spp_round * len(run.rounds) + sum(spp_prior)
     assert run.time_s < 3.0 + 1.0 and run.time_s > 0.8 * 3.0
     # the image weighs every sample alike: rounds and calibration renders by their spp
