@@ -19,12 +19,13 @@ from typing import Any
 from pipeline.errors import InputError
 
 
-def _wait_shown(driver: Any, key: str, timeout: float = 30.0) -> float:
+def _wait_shown(driver: Any, key: str, timeout: float = 30.0) -> None:
+    """Until the page shows ``key`` ("<image>/<image|error>")."""
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < timeout:
         if driver.execute_script("return document.getElementById('view').dataset.shown"
                                  " + '/' + document.getElementById('view').dataset.mode") == key:
-            return time.perf_counter() - t0
+            return
         time.sleep(0.002)
     raise RuntimeError(f"the viewer did not show {key} within {timeout} s")
 

@@ -64,11 +64,11 @@ def run_report_html(args: argparse.Namespace) -> int:
     from pipeline.eval.stage import index_scenes
 
     for folder in args.folders:
-        scenes = index_scenes(folder) if (folder / "summary.json").is_file() else None
-        if scenes is None:
+        if not (folder / "summary.json").is_file():  # one scene's report folder
             print(rewrite_pages(folder).resolve())
             continue
-        for _, sub, _ in scenes:
+        scenes = index_scenes(folder)
+        for _, sub, _, _ in scenes:
             rewrite_pages(sub)
         title = f"Evaluation: {folder.resolve().parent.name}"
         print(write_index_page(folder, title, scenes).resolve())

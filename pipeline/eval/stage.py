@@ -104,50 +104,58 @@ class EvalStage(Stage):
                  "irradiance's Monte Carlo image; with repeats, the ratio of the mean rMSEs in "
                  "brackets) per scene, method and budget; unbiasedness test result.", ""]
         for tid, rep in reports.items():
-            apps = rep.get("applications") or {}
-            baseline = {n: info["baseline"] for info in apps.values() for n in info["methods"]}
-            rows = {}
+            entry = summary["scenes"][tid] = scene_summary(rep)
             budgets = rep["budgets"]
             lines += [f"## {tid}", "", "| method | baseline | "
                       + " | ".join(budget_heads(rep, budgets))
                       + " | unbiased |", "|---|---|" + "---:|" * len(budgets) + "---|"]
-            for name, entries in rep["methods"].items():
-                base_name = baseline.get(name, "pt")
-                base = {e["budget_s"]: float(e["rmse"])
-                        for e in rep["methods"].get(base_name, [])}
-                cells, ratios, of_means = [], [], []
-                for e in entries:
-                    r = float(e["rmse"])
-                    ratio = r / base[e["budget_s"]] if base.get(e["budget_s"], 0) > 0 else None
-                    ratios.append(ratio)
-                    mean_ratio = (e.get("comparison") or {}).get("ratio_of_means")
-                    of_means.append(None if mean_ratio is None else float(mean_ratio))
-                    cells.append(f"{r:.3g}" + (f" ({ratio:.2f})" if ratio is not None else "")
-                                 + (f" [{float(mean_ratio):.2f}]" if mean_ratio is not None
-                                    else ""))
-                test = rep.get("unbiasedness", {}).get(name, {})
-                ok = test.get("passed")
-                rows[name] = {"rmse": [float(e["rmse"]) for e in entries], "baseline": base_name,
-                              "ratio_to_baseline": ratios, "ratio_of_means": of_means,
-                              "time_s": [float(e["time_s"]) for e in entries],
-                              "unbiased": ok, "min_p": test.get("min_p")}
-                lines.append(f"| {name} | {base_name} | " + " | ".join(cells) + " | "
+            for name, row in entry["methods"].items():
+                cells = [f"{r:.3g}" + (f" ({ratio:.2f})" if ratio is not None else "")
+                         + (f" [{of_means:.2f}]" if of_means is not None else "")
+                         for r, ratio, of_means in zip(row["rmse"], row["ratio_to_baseline"],
+                                                       row["ratio_of_means"], strict=True)]
+                ok = row["unbiased"]
+                lines.append(f"| {name} | {row['baseline']} | " + " | ".join(cells) + " | "
                              + ("-" if ok is None else ("passed" if ok else "REJECTED")) + " |")
             lines.append("")
-            summary["scenes"][tid] = {"budgets": budgets,
-                                      "budget_spp": (rep.get("budget_spp") or {}).get("spp"),
-                                      "methods": rows,
-                                      "reference": rep["reference"]}
         atomic_write_json(Path(outputs.root) / "summary.json", summary)
         atomic_write_text(Path(outputs.root) / "summary.md", "\n".join(lines) + "\n")
         from pipeline.eval.report.html import write_index_page
 
         write_index_page(outputs.root, f"Evaluation: {manifest.name}",
-                         [(tid, outputs.tasks[tid], rep) for tid, rep in reports.items()])
+                         [(tid, outputs.tasks[tid], rep, summary["scenes"][tid])
+                          for tid, rep in reports.items()])
 
 
-def index_scenes(root: str | Path) -> list[tuple[str, Path, dict[str, Any]]]:
-    """(task id, report folder, report) of every scene of the eval stage folder ``root``."""
+def scene_summary(rep: Mapping[str, Any]) -> dict[str, Any]:
+    """A scene's entry of summary.json from its report: the budgets, and per method its median
+    runs' rMSE, their ratio to its baseline's, the ratio of mean rMSEs, the times and the
+    unbiasedness result."""
+    apps = rep.get("applications") or {}
+    baseline = {n: info["baseline"] for info in apps.values() for n in info["methods"]}
+    rows = {}
+    for name, entries in rep["methods"].items():
+        base_name = baseline.get(name, "pt")
+        base = {e["budget_s"]: float(e["rmse"]) for e in rep["methods"].get(base_name, [])}
+        ratios, of_means = [], []
+        for e in entries:
+            r = float(e["rmse"])
+            ratios.append(r / base[e["budget_s"]] if base.get(e["budget_s"], 0) > 0 else None)
+            mean_ratio = (e.get("comparison") or {}).get("ratio_of_means")
+            of_means.append(None if mean_ratio is None else float(mean_ratio))
+        test = rep.get("unbiasedness", {}).get(name, {})
+        rows[name] = {"rmse": [float(e["rmse"]) for e in entries], "baseline": base_name,
+                      "ratio_to_baseline": ratios, "ratio_of_means": of_means,
+                      "time_s": [float(e["time_s"]) for e in entries],
+                      "unbiased": test.get("passed"), "min_p": test.get("min_p")}
+    return {"budgets": rep["budgets"], "budget_spp": (rep.get("budget_spp") or {}).get("spp"),
+            "methods": rows, "reference": rep["reference"]}
+
+
+def index_scenes(root: str | Path) -> list[tuple[str, Path, dict[str, Any], dict[str, Any]]]:
+    """(task id, report folder, report, its summary.json entry) of every scene of the eval
+    stage folder ``root``."""
     outputs = StageOutputs.load(Path(root).parent, Path(root).name)
-    return [(tid, Path(f), json.loads((Path(f) / "report.json").read_text()))
+    summary = json.loads((Path(root) / "summary.json").read_text())["scenes"]
+    return [(tid, Path(f), json.loads((Path(f) / "report.json").read_text()), summary[tid])
             for tid, f in sorted(outputs.tasks.items())]

@@ -73,6 +73,7 @@ def test_write_report_writes_every_budgets_image_and_a_tab_for_each(tmp_path):
     from pipeline.eval.metrics import rmse
     from pipeline.eval.report import MethodResult, ReferenceResult, build_report, write_report
     from pipeline.eval.report.html import write_index_page
+    from pipeline.eval.stage import scene_summary
 
     rng = np.random.default_rng(3)
     ref = rng.uniform(0.1, 2.0, size=(6, 8, 3))
@@ -98,8 +99,14 @@ def test_write_report_writes_every_budgets_image_and_a_tab_for_each(tmp_path):
     assert "<script src" not in page and "http" not in page  # nothing from the network
     (tmp_path / VIEW_DIR / "sdtree.b0.js").unlink()  # a missing image gets no tab
     assert "sdtree.b0" not in [e["key"] for e in scene_entries(report, tmp_path)]
-    index = write_index_page(tmp_path.parent, "t", [("s", tmp_path, report)])
-    assert f'href="{tmp_path.name}/report.html"' in index.read_text()
+    index = write_index_page(tmp_path.parent, "t",
+                             [("s", tmp_path, report, scene_summary(report))])
+    text = index.read_text()
+    assert f'href="{tmp_path.name}/report.html"' in text
+    sd = {e["budget_s"]: e["rmse"] for e in report["methods"]["sdtree"]}
+    pt = {e["budget_s"]: e["rmse"] for e in report["methods"]["pt"]}
+    assert f"<td>{sd[2.0]:.3g} ({sd[2.0] / pt[2.0]:.2f})</td>" in text
+    assert f"<td>{pt[2.0]:.3g}</td>" in text  # no ratio on the baseline's own row
 
 
 def test_report_html_rewrites_a_folder_and_names_a_bad_one(tmp_path, repo_root):

@@ -232,31 +232,28 @@ value="0"> <output id="exposure-value">0</output> stops</label>
 
 
 def write_index_page(root: str | Path, title: str,
-                     scenes: Sequence[tuple[str, str | Path, Mapping[str, Any]]]) -> Path:
+                     scenes: Sequence[tuple[str, str | Path, Mapping[str, Any],
+                                            Mapping[str, Any]]]) -> Path:
     """report.html of an eval stage run under ``root``: a table per scene (each method's rMSE
     and its ratio to its baseline per budget, the unbiasedness result) linking its page.
-    ``scenes``: (task id, report folder, report dict)."""
+    ``scenes``: (task id, report folder, report dict, the scene's entry of the stage's
+    summary.json, whose rows the table shows)."""
     root = Path(root)
     parts = [f"<header><h1>{html.escape(title)}</h1><p class=\"facts\">{len(scenes)} scenes; "
              "each links its viewer.</p></header><section id=\"index\">"]
-    for tid, folder, rep in scenes:
+    for tid, folder, rep, summary in scenes:
         link = Path(os.path.relpath(Path(folder) / PAGE, root)).as_posix()
-        budgets = [number(b) for b in rep["budgets"]]
-        apps = rep.get("applications") or {}
-        base_of = {n: info["baseline"] for info in apps.values() for n in info["methods"]}
         rows = []
-        for name, entries in rep["methods"].items():
-            base = {number(e["budget_s"]): number(e["rmse"])
-                    for e in rep["methods"].get(base_of.get(name, BASELINE), [])}
-            cells = []
-            for e in entries:
-                r, b = number(e["rmse"]), base.get(number(e["budget_s"]))
-                ratio = f" ({r / b:.2f})" if b and name != base_of.get(name, BASELINE) else ""
-                cells.append(f"<td>{_g(r)}{ratio}</td>")
-            u = (rep.get("unbiasedness") or {}).get(name) or {}
-            ok = "-" if "passed" not in u else ("passed" if u["passed"] else "FAILED")
-            rows.append(f"<tr><th>{html.escape(name)}</th>{''.join(cells)}<td>{ok}</td></tr>")
-        heads = "".join(f"<th>{html.escape(h)}</th>" for h in budget_heads(rep, budgets))
+        for name, row in summary["methods"].items():
+            cells = "".join(
+                f"<td>{_g(r)}" + (f" ({ratio:.2f})" if ratio is not None and name != row["baseline"]
+                                  else "") + "</td>"
+                for r, ratio in zip(row["rmse"], row["ratio_to_baseline"], strict=True))
+            ok = row.get("unbiased")
+            ok = "-" if ok is None else ("passed" if ok else "FAILED")
+            rows.append(f"<tr><th>{html.escape(name)}</th>{cells}<td>{ok}</td></tr>")
+        heads = "".join(f"<th>{html.escape(h)}</th>"
+                        for h in budget_heads(rep, [number(b) for b in rep["budgets"]]))
         parts.append(f"<h2><a href=\"{html.escape(link)}\">{html.escape(tid)}</a></h2>"
                      f"<table class=\"summary\"><tr><th>method</th>{heads}<th>unbiased</th></tr>"
                      f"{''.join(rows)}</table>")

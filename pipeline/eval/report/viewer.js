@@ -15,7 +15,7 @@
   const data = new Map();     // key -> Float32Array (W * H * 3)
   const waiting = new Map();  // key -> [resolve...]
   const state = {key: P.entries.length ? P.entries[0].key : null, exposure: 0, error: false,
-                 zoom: 1, x: 0, y: 0, fitted: false};
+                 zoom: 1, x: 0, y: 0};
 
   // float16 -> float32 for every bit pattern, once.
   const HALF = new Float32Array(65536);

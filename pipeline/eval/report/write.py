@@ -142,23 +142,28 @@ def write_report(out_dir: str | Path, report: Mapping[str, Any], images: Mapping
         "nonfinite_pixels": nonfinite,
     }
 
+    def method_image(key: str, arr: np.ndarray) -> None:
+        """A method's EXR (non-finite pixels as 0) and the viewer's pixels (kept as they are)."""
+        write_exr(out / "images" / f"{key}.exr",
+                  {EXR_LAYER: np.where(np.isfinite(arr), arr, np.float32(0.0))})
+        write_view_data(out, key, arr)
+
     ref_shown = {ref_name: tonemap(ref_img) for ref_name, ref_img in all_refs.items()}
     for ref_name, ref_img in all_refs.items():
         write_exr(out / "images" / f"{ref_name}.exr", {EXR_LAYER: ref_img.astype(np.float32)})
         write_image(out / "images" / f"{ref_name}.png", ref_shown[ref_name])
+        write_view_data(out, ref_name, ref_img)
     shown: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # name -> (tone-mapped, error)
     for name, image in images.items():
         arr = np.asarray(image, dtype=np.float32)
-        write_exr(out / "images" / f"{name}.exr",
-                  {EXR_LAYER: np.where(np.isfinite(arr), arr, np.float32(0.0))})
+        method_image(name, arr)
         err = relative_error_image(arr, all_refs[against[name]])
         shown[name] = (tonemap(arr), false_colour(err, *ERROR_RANGE, ERROR_COLORMAP))
         write_image(out / "images" / f"{name}.png", shown[name][0])
         write_image(out / "errors" / f"{name}.png", shown[name][1])
     for name, by_budget in earlier.items():
         for k, arr in by_budget.items():
-            write_exr(out / "images" / f"{name}.b{k}.exr",
-                      {EXR_LAYER: np.where(np.isfinite(arr), arr, np.float32(0.0))})
+            method_image(view_key(name, k), arr)
     for name, sq in squares.items():
         write_image(out / "guides" / f"{name}.png", guide_image(sq, vrange))
     apps = report.get("applications") or {}
@@ -177,13 +182,6 @@ def write_report(out_dir: str | Path, report: Mapping[str, Any], images: Mapping
             side_by_side(out / file, f"{report['scene']}: {app}", cols)
     else:
         error_vs_time(out / "error_vs_time.png", written)
-    for ref_name, ref_img in all_refs.items():
-        write_view_data(out, ref_name, ref_img)
-    for name, image in images.items():
-        write_view_data(out, name, image)
-    for name, by_budget in earlier.items():
-        for k, arr in by_budget.items():
-            write_view_data(out, view_key(name, k), arr)
     atomic_write_text(out / "report.md",
                       markdown(written, names, set(images), set(squares), nonfinite))
     write_scene_page(out, written)
