@@ -8,10 +8,14 @@ STAMP  := $(VENV)/.installed
 MANIFEST ?= manifests/smoke.yaml
 WORKERS ?=
 OUT ?=
-RUNARGS := --manifest $(MANIFEST) $(if $(WORKERS),--workers $(WORKERS)) $(if $(OUT),--out $(OUT))
+# EXECUTOR=ray runs the tasks on Ray (a local instance, or the cluster at ADDRESS).
+EXECUTOR ?=
+ADDRESS ?=
+RUNARGS := --manifest $(MANIFEST) $(if $(WORKERS),--workers $(WORKERS)) $(if $(OUT),--out $(OUT)) \
+           $(if $(EXECUTOR),--executor $(EXECUTOR)) $(if $(ADDRESS),--address $(ADDRESS))
 
 .PHONY: setup llvm browser smoke run scenes groundtruth train-r train-q eval eval-scene import-scene base-scenes test \
-        test-fast lint bench-tracer bench-groundtruth bench-guided validate clean eval-learned eval-applications \
+        test-fast lint bench-tracer bench-groundtruth bench-guided bench-executor gpu-check validate clean eval-learned eval-applications \
         ship-checkpoint render report-html
 
 setup: $(STAMP) llvm
@@ -121,6 +125,14 @@ bench-tracer: setup
 
 bench-groundtruth: setup
 	$(PY) -m pipeline bench groundtruth --scene cornell-box --json
+
+# The Ray executor's overhead over the local one on the smoke groundtruth (same workers, threads).
+bench-executor: setup
+	$(PY) -m pipeline bench executor --json
+
+# The GPU path end to end on the smoke manifest against the CPU path (needs an NVIDIA GPU).
+gpu-check: setup
+	bash tools/gpu_check.sh
 
 bench-guided: setup
 	$(PY) -m pipeline bench guided --scene cornell-box --json

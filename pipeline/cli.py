@@ -30,10 +30,23 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                         "cores; 0 runs in this process)")
     p.add_argument("--out", type=Path, default=None,
                    help="run folder (default: runs/<manifest name>/)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="where tasks run: worker processes on this machine (local, the "
+                   "default) or Ray tasks (ray: a local Ray instance, or the cluster at "
+                   "--address)")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="with --executor ray: the Ray cluster to use (host:6379, ray://host:10001 "
+                   "or auto); default: start a local Ray instance")
+    p.add_argument("--threads", type=int, default=None, metavar="T",
+                   help="Dr.Jit and torch threads of each task (default: cores / workers); "
+                   "outputs are byte-identical across executors for the same T")
     p.add_argument("--variant", choices=("llvm_ad_rgb", "cuda_ad_rgb"), default=None,
                    help="Mitsuba variant (default: manifest render.variant)")
     p.add_argument("--device", choices=("cpu", "cuda"), default=None,
                    help="torch device of the training stages (default: manifest runner.device)")
+    p.add_argument("--train-processes", type=int, default=None, metavar="P",
+                   help="data-parallel processes of each training task (torch DDP; default: "
+                   "manifest runner.train_processes, 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--limit", type=int, default=None, metavar="N",
                    help="run only the first N tasks of each stage (to measure what a big "
@@ -100,6 +113,11 @@ def _effective_manifest(args: argparse.Namespace) -> tuple[Manifest, str]:
         render = manifest.render.model_copy(update={"variant": args.variant})
         manifest = manifest.model_copy(update={"render": render})
         source = "--variant"
+    if getattr(args, "train_processes", None) is not None:
+        if args.train_processes < 1:
+            raise InputError(f"--train-processes = {args.train_processes}: expected 1 or more")
+        runner = manifest.runner.model_copy(update={"train_processes": args.train_processes})
+        manifest = manifest.model_copy(update={"runner": runner})
     return manifest, source
 
 
@@ -114,6 +132,10 @@ def _run_stages(args: argparse.Namespace, names: list[str]) -> int:
     if workers is not None and workers < 0:
         raise InputError(f"--workers = {workers}: expected 0 or more")
     n = workers if workers else (os.cpu_count() or 1)
+    if args.threads is not None and args.threads < 1:
+        raise InputError(f"--threads = {args.threads}: expected 1 or more")
+    if args.address is not None and args.executor != "ray":
+        raise InputError("--address needs --executor ray")
     init_mitsuba(manifest.render.variant, source=source)  # fail fast, before any work
     device = args.device or manifest.runner.device
     if device == "cuda":
@@ -124,23 +146,29 @@ def _run_stages(args: argparse.Namespace, names: list[str]) -> int:
             raise InputError(f"{where} = 'cuda': torch sees no CUDA device")
     write_resolved_manifest(out_root, manifest.model_copy(
         update={"runner": manifest.runner.model_copy(update={"device": device})}))
-    executor = make_executor(workers, manifest.runner.tasks_per_worker)
-    threads = threads_per_worker(n)
+    threads = args.threads or threads_per_worker(n)
+    executor = make_executor(workers, manifest.runner.tasks_per_worker, kind=args.executor,
+                             address=args.address)
     code = EXIT_OK
-    for name in names:
-        stage = load_stage(IMPLEMENTED[name])
-        exclusive = getattr(stage, "exclusive", False)
-        report = run_stage(stage, manifest, out_root,
-                           make_executor(0, 1) if exclusive else executor,
-                           progress=not args.no_progress,
-                           threads=os.cpu_count() if exclusive else threads, limit=args.limit,
-                           device=device)
-        print(f"{name}: {report.ran} ran, {report.skipped} already done, "
-              f"{len(report.failed)} failed ({report.seconds:.1f} s)")
-        for tid, err in report.failed.items():
-            print(f"  failed {tid}: {err}", file=sys.stderr)
-        if report.failed:
-            code = EXIT_BAD_INPUT if report.input_errors else EXIT_TASKS_FAILED
+    try:
+        for name in names:
+            stage = load_stage(IMPLEMENTED[name])
+            # Timed stages (eval) run here, one task at a time with every core, whatever the
+            # executor: an equal-time comparison on a node shared with other tasks is noise.
+            exclusive = getattr(stage, "exclusive", False)
+            report = run_stage(stage, manifest, out_root,
+                               make_executor(0, 1) if exclusive else executor,
+                               progress=not args.no_progress,
+                               threads=os.cpu_count() if exclusive else threads,
+                               limit=args.limit, device=device)
+            print(f"{name}: {report.ran} ran, {report.skipped} already done, "
+                  f"{len(report.failed)} failed ({report.seconds:.1f} s)")
+            for tid, err in report.failed.items():
+                print(f"  failed {tid}: {err}", file=sys.stderr)
+            if report.failed:
+                code = EXIT_BAD_INPUT if report.input_errors else EXIT_TASKS_FAILED
+    finally:
+        executor.close()
     missing = [s for s in STAGE_ORDER if s not in IMPLEMENTED]
     print(f"stages run: {', '.join(names) if names else 'none'}")
     if missing and args.command == "run":

@@ -256,3 +256,14 @@ def test_bench_learned_cost_bad_widths_are_exit_2(repo_root, widths):
     r = _cli(repo_root, "bench", "learned-cost", "--scene", "cornell-box", "--widths", widths)
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "--widths" in r.stderr
+
+
+@pytest.mark.parametrize(("args", "line"), [
+    (["--address", "auto"], "error: --address needs --executor ray"),
+    (["--threads", "0"], "error: --threads = 0: expected 1 or more"),
+    (["--train-processes", "0"], "error: --train-processes = 0: expected 1 or more")])
+def test_executor_options_are_checked_before_any_work(repo_root, tmp_path, args, line):
+    r = _cli(repo_root, "scenegen", "--manifest", "manifests/smoke.yaml", "--out",
+             str(tmp_path / "o"), *args)
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [line]
+    assert not (tmp_path / "o").exists()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 
 def _report(args: argparse.Namespace, result: dict, line: str) -> int:
@@ -51,6 +52,26 @@ def _bench_viewer(args: argparse.Namespace) -> int:
     return _report(args, r, f"{r['page']}: first image {r['first_image_s']:.3f} s, flip "
                    f"median {r['flip_s_median']:.3f} s (max {r['flip_s_max']:.3f} s) over "
                    f"{r['images']} images, error view {r['error_view_s']:.3f} s")
+
+
+def _bench_executor(args: argparse.Namespace) -> int:
+    from pipeline.bench.executor import bench_executor
+
+    r = bench_executor(args.manifest, args.workers, args.threads, args.repeats, args.address)
+    return _report(args, r, f"{r['manifest']} groundtruth, {r['tasks']} tasks, {r['workers']} "
+                   f"workers x {r['threads_per_task']} threads: local {r['local_s_median']:.1f} s,"
+                   f" ray {r['ray_s_median']:.1f} s (+{r['ray_start_s']:.1f} s start), ratio "
+                   f"{r['ratio']:.3f}, identical outputs: {r['identical_outputs']}")
+
+
+def _bench_gpu_compare(args: argparse.Namespace) -> int:
+    from pipeline.bench.gpu_check import compare_runs, table
+
+    rows = compare_runs(args.cpu, args.gpu)
+    seconds = json.loads(args.seconds.read_text()) if args.seconds else None
+    print(json.dumps({"rows": rows, "seconds": seconds}, indent=1) if args.json
+          else table(rows, seconds))
+    return 0 if all(r["agree"] for r in rows if r["tolerance"] < 0.1) else 1
 
 
 def _bench_sdtree(args: argparse.Namespace) -> int:
@@ -428,3 +449,28 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     vw.add_argument("--index", default=None, help="an eval stage's report.html")
     vw.add_argument("--json", action="store_true", help="print the result as JSON")
     vw.set_defaults(bench_func=_bench_viewer)
+    ex = bsub.add_parser(
+        "executor", help="the Ray executor's overhead over the local one (groundtruth stage)",
+        description="Runs a manifest's groundtruth stage with the local executor and with Ray, "
+                    "alternating, same workers and threads; prints the ratio of the median wall "
+                    "times and whether the outputs are byte-identical.")
+    ex.add_argument("--manifest", default="manifests/smoke.yaml", help="the manifest")
+    ex.add_argument("--workers", type=int, default=2, help="tasks at once (both executors)")
+    ex.add_argument("--threads", type=int, default=None,
+                    help="threads per task (default: cores / workers)")
+    ex.add_argument("--repeats", type=int, default=3, help="runs of each executor")
+    ex.add_argument("--address", default=None, help="a Ray cluster (default: a local instance)")
+    ex.add_argument("--json", action="store_true", help="print the result as JSON")
+    ex.set_defaults(bench_func=_bench_executor)
+    gc = bsub.add_parser(
+        "gpu-compare", help="where a CPU and a GPU run of one manifest must agree",
+        description="Compares two run folders of the same manifest (llvm_ad_rgb on the CPU, "
+                    "cuda_ad_rgb with --device cuda) stage by stage: renders within 2 %%, "
+                    "training losses within 25 %%. tools/gpu_check.sh runs both and this. Exit "
+                    "1 where a render disagrees.")
+    gc.add_argument("--cpu", type=Path, required=True, help="the CPU run folder")
+    gc.add_argument("--gpu", type=Path, required=True, help="the GPU run folder")
+    gc.add_argument("--seconds", type=Path, default=None,
+                    help="JSON {stage: {cpu: s, gpu: s}} of the stages' times, for the table")
+    gc.add_argument("--json", action="store_true", help="print the rows as JSON")
+    gc.set_defaults(bench_func=_bench_gpu_compare)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pipeline.errors import EXIT_OK
+from pipeline.errors import EXIT_OK, InputError
 from pipeline.manifest.options import add_section_options, section_from_options
 from pipeline.manifest.schema import EvalConfig, RenderConfig
 
@@ -31,6 +31,8 @@ def add_eval_scene_parser(sub: argparse._SubParsersAction) -> None:
     add_section_options(p, RenderConfig, exclude=("max_depth", "rays_per_batch"))
     add_section_options(p, EvalConfig, exclude=("scenes",),
                         defaults={"max_depth": RenderConfig().max_depth})
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu",
+                   help="torch device of the learned methods' networks (default %(default)s)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(eval_func=run_eval_scene)
     p = sub.add_parser(
@@ -48,7 +50,12 @@ def run_eval_scene(args: argparse.Namespace) -> int:
 
     settings = section_from_options(EvalConfig, args)
     render = section_from_options(RenderConfig, args)
-    run = SceneRun(args.seed, render, progress=not args.no_progress)
+    if args.device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise InputError("--device = 'cuda': torch sees no CUDA device")
+    run = SceneRun(args.seed, render, progress=not args.no_progress, device=args.device)
     rep = evaluate_scene(args.scene, args.out, settings, run, args.cache)
     print(f"{args.scene}: {summary_line(rep)}")
     failed = [k for k, t in rep.get("unbiasedness", {}).items() if not t.get("passed", True)]

@@ -55,6 +55,8 @@ class SceneRun:
     render: RenderConfig = RenderConfig()
     """The variant, and the path depth where ``EvalConfig.max_depth`` is None."""
     progress: bool = True
+    device: str = "cpu"
+    """The torch device of the learned methods' networks ("cpu" or "cuda")."""
 
 
 def prepare_scene(spec: str, work: Path, o: EvalConfig) -> tuple[Path | None, list[Path]]:
@@ -185,7 +187,7 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
     if learned:  # a bad checkpoint is an input error before anything is rendered
         from pipeline.adaptive.checkpoint import load_checkpoint
 
-        checkpoint = load_checkpoint(o.checkpoint)
+        checkpoint = load_checkpoint(o.checkpoint, run.device)
     mi, scene, ref, ref_result = scene_and_reference(spec, out, o, run, cache)
     ref_mean = ref.mean
     apps = {parse_method_name(m).application for m in o.methods}

@@ -50,6 +50,7 @@ class EvalStage(Stage):
                      "pipeline.scenes", "pipeline.adaptive", "pipeline.networks",
                      "pipeline.groundtruth")
     exclusive = True
+    uses_torch = True  # the learned methods' networks
 
     def dependencies(self, manifest: Manifest) -> tuple[str, ...]:
         """scenegen only when a test scene is one of its tasks (not a built-in or a file)."""
@@ -89,7 +90,8 @@ class EvalStage(Stage):
 
         spec = (str(ctx.task.upstream["scene"] / "scene.xml") if "scene" in ctx.task.upstream
                 else ctx.task.inputs["scene"])
-        run = SceneRun(ctx.seed32("eval"), ctx.manifest.render, progress=ctx.show_progress)
+        run = SceneRun(ctx.seed32("eval"), ctx.manifest.render, progress=ctx.show_progress,
+                       device=ctx.device)
         cache = ctx.out_dir.parent / ".reference-cache"
         evaluate_scene(spec, ctx.out_dir, ctx.manifest.eval, run, cache)
 

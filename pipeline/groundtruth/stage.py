@@ -235,7 +235,6 @@ class GroundtruthStage(Stage):
             "valid_pixels": sum(m["valid_pixels"] for m in metas),
             "bytes": sum(m["bytes"] for m in metas),
             "rays": {k: sum(m["rays"][k] for m in metas) for k in ("features", "gt", "buffers")},
-            "task_seconds": sum(m["seconds"]["total"] for m in metas),
             "gt_resolution": manifest.groundtruth.gt_resolution,
             "gt_samples_per_cell": manifest.groundtruth.gt_samples_per_cell,
             "store": manifest.groundtruth.store,
@@ -253,6 +252,11 @@ class GroundtruthStage(Stage):
         }
         atomic_write_json(outputs.root / "card.json", card)
         atomic_write_text(outputs.root / "card.md", _card_markdown(manifest, card))
+        # Seconds differ between two runs of the same manifest: outside the card, so that the
+        # card is the same bytes on every executor.
+        atomic_write_json(outputs.root / "timing.json", {
+            "task_seconds": sum(m["seconds"]["total"] for m in metas),
+            "tasks": {m["task"]: m["seconds"] for m in metas}})
 
 
 def base_scene_of(variant: str) -> str:
@@ -281,7 +285,7 @@ def _card_markdown(manifest: Manifest, card: dict[str, Any]) -> str:
              f"- rays traced: {sum(card['rays'].values()):,} "
              f"(features {card['rays']['features']:,}, GT {card['rays']['gt']:,}, "
              f"buffers {card['rays']['buffers']:,})",
-             f"- task time: {card['task_seconds']:.1f} s", "",
+             "- task time: timing.json (not part of the card: it differs between runs)", "",
              "## Splits (by base scene; base scenes not listed in the manifest are train)", "",
              "| split | base scenes | crops | valid pixels |", "|---|---|---|---|"]
     for sp, d in card["splits"].items():

@@ -52,6 +52,10 @@ class RunnerConfig(Section):
     device: Literal["cpu", "cuda"] = Field(
         "cpu", description="The torch device of the training stages (--device overrides it); "
         "cuda needs an NVIDIA GPU with a CUDA build of torch.")
+    train_processes: int = Field(
+        1, ge=1, description="Data-parallel processes of each training task (torch DDP: gloo "
+        "on the CPU, NCCL with one GPU each on cuda; --train-processes overrides it). The "
+        "weights equal one process's on the same global batch, to float tolerance.")
 
 
 class HierarchyConfig(Section):

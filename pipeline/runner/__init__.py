@@ -4,7 +4,8 @@ A stage publishes its outputs through ``StageOutputs`` (its index); a later stag
 never another stage's internals.
 """
 
-from pipeline.runner.executor import Executor, LocalExecutor, SerialExecutor, make_executor
+from pipeline.runner.executor import Executor, LocalExecutor, SerialExecutor
+from pipeline.runner.executors import make_executor
 from pipeline.runner.stage import Stage, StageOutputs, StageReport, TaskContext, run_stage
 from pipeline.runner.task import Task
 

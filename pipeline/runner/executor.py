@@ -1,8 +1,8 @@
 """Executors: where the tasks of a stage run.
 
 An executor maps a picklable module-level function over picklable items and yields an ``Outcome``
-per item as it finishes, in any order. Stages never see which executor runs them, so a Ray-backed
-executor (``ray.remote(fn)`` plus ``ray.wait``) can stand behind the same interface later.
+per item as it finishes, in any order. Stages never see which executor runs them: the Ray
+executor (``runner.ray_executor``) stands behind the same interface.
 
 ``LocalExecutor`` runs N spawned worker processes, each replaced after a few tasks (Mitsuba's
 memory grows across scene loads). A worker that dies (segfault, OOM kill) fails only the task it
@@ -54,14 +54,20 @@ class Executor(abc.ABC):
     workers: int = 1
 
     @abc.abstractmethod
-    def map_unordered(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Outcome]:
-        ...
+    def map_unordered(self, fn: Callable[[Any], Any], items: Sequence[Any],
+                      resources: dict[str, float] | None = None) -> Iterator[Outcome]:
+        """``resources``: what each item needs (``num_cpus``, ``num_gpus``); an executor that
+        places tasks on machines (Ray) uses it, one that runs them here ignores it."""
+
+    def close(self) -> None:  # noqa: B027 - most executors hold nothing between stages
+        """Release what the executor holds (a local Ray instance); the default holds nothing."""
 
 
 class SerialExecutor(Executor):
     """Everything in this process, one item after another (debugging, profiling)."""
 
-    def map_unordered(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Outcome]:
+    def map_unordered(self, fn: Callable[[Any], Any], items: Sequence[Any],
+                      resources: dict[str, float] | None = None) -> Iterator[Outcome]:
         for i, item in enumerate(items):
             yield _call(fn, item, i)
 
@@ -105,7 +111,9 @@ class LocalExecutor(Executor):
 
     def _spawn(self) -> _Worker:
         parent, child = self._ctx.Pipe(duplex=True)
-        proc = self._ctx.Process(target=_worker_main, args=(child, self.env), daemon=True)
+        # Not a daemon: a training task starts its own data-parallel processes, which a daemonic
+        # process may not. A worker still ends with its parent: its pipe's EOF stops it.
+        proc = self._ctx.Process(target=_worker_main, args=(child, self.env), daemon=False)
         proc.start()
         child.close()
         return _Worker(proc, parent)
@@ -122,7 +130,8 @@ class LocalExecutor(Executor):
             w.proc.join()
         w.conn.close()
 
-    def map_unordered(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Outcome]:
+    def map_unordered(self, fn: Callable[[Any], Any], items: Sequence[Any],
+                      resources: dict[str, float] | None = None) -> Iterator[Outcome]:
         pending = deque(range(len(items)))
         idle: list[_Worker] = []
         busy: dict[Connection, _Worker] = {}
@@ -177,11 +186,3 @@ class LocalExecutor(Executor):
                     w.proc.kill()
                 w.proc.join()
                 w.conn.close()
-
-
-def make_executor(workers: int | None, tasks_per_worker: int = 4,
-                  env: dict[str, str] | None = None) -> Executor:
-    """``workers=0`` runs in-process (SerialExecutor); otherwise a LocalExecutor."""
-    if workers == 0:
-        return SerialExecutor()
-    return LocalExecutor(workers, tasks_per_worker, env)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import abc
 import contextlib
+import dataclasses
 import fcntl
 import importlib
 import importlib.util
@@ -130,6 +131,21 @@ class Stage(abc.ABC):
     """Shared packages whose source also decides the outputs (e.g. ``"pipeline.scenes"``)."""
     exclusive: ClassVar[bool] = False
     """True: tasks are timed (benchmarks): one at a time, in this process, with every core."""
+    renders: ClassVar[bool] = True
+    """Whether tasks render with Mitsuba (a ``cuda_ad_rgb`` run gives each a GPU)."""
+    uses_torch: ClassVar[bool] = False
+    """Whether tasks compute with torch (a ``--device cuda`` run gives each a GPU)."""
+
+    def resources(self, manifest: Manifest, device: str, threads: int | None
+                  ) -> dict[str, float]:
+        """What one task needs, for an executor that places tasks on machines (Ray): its
+        threads as CPUs, and a GPU where it renders on CUDA or computes with torch on CUDA (a
+        GPU for each data-parallel process of a training task)."""
+        torch_gpu = self.uses_torch and device == "cuda"
+        gpus = manifest.runner.train_processes if torch_gpu else 0
+        if self.renders and manifest.render.variant.startswith("cuda"):
+            gpus = max(gpus, 1)
+        return {"num_cpus": float(threads or 1), "num_gpus": float(gpus)}
 
     @classmethod
     def version(cls) -> str:
@@ -348,8 +364,14 @@ def run_stage(
         lines = shown_at_all and not interactive()  # a log: one line per task, no bar
         with bar(shown_at_all, total=len(tasks), initial=report.skipped, desc=stage.name,
                  unit="task") as shown:
-            for outcome in executor.map_unordered(execute_task, calls):
+            for outcome in executor.map_unordered(execute_task, calls,
+                                                  stage.resources(manifest, dev, threads)):
                 task = todo[outcome.index]
+                if outcome.error is None and not (stage_dir / folders[task.id]).is_dir():
+                    # Finished on a node whose --out is not this one's (no shared filesystem).
+                    outcome = dataclasses.replace(outcome, error=(
+                        f"the task finished but its folder {stage_dir / folders[task.id]} is "
+                        "not here: --out must be a filesystem every node shares"))
                 if outcome.error is None:
                     report.ran += 1
                     _log(out_root, stage.name, f"done {task.id} in {outcome.seconds:.2f}s")
@@ -368,6 +390,7 @@ def run_stage(
                     print(f"{stage.name}: {finished}/{len(tasks)} {state} {task.id} "
                           f"({outcome.seconds:.1f} s)", file=sys.stderr, flush=True)
         _remove_empty(stage_dir / WORK)
+        remove_stale_tmp(stage_dir)  # a worker killed mid-task leaves its temporary folder
         done = {tid: folders[tid] for tid in ids if (stage_dir / folders[tid]).is_dir()}
         index = {"stage": stage.name, "code_version": version, "tasks": done,
                  "failed": sorted(report.failed)}

@@ -43,6 +43,7 @@ TASK = "q"
 class TrainQStage(Stage):
     name = "train_q"
     depends_on = ("groundtruth", "train_r")
+    uses_torch = True
     code_modules = ("pipeline.train_q.environment", "pipeline.train_q.examples",
                     "pipeline.train_q.train", "pipeline.train_q.evaluate",
                     "pipeline.train_q.stage")
@@ -83,13 +84,14 @@ class TrainQStage(Stage):
         from pipeline.adaptive.qfeatures import CHANNELS
         from pipeline.adaptive.reconstruct import RModel
         from pipeline.adaptive.state import Limits
+        from pipeline.distributed import launch
         from pipeline.networks.qnet import QNetwork, save_q
         from pipeline.render.variant import init_mitsuba
         from pipeline.train_q import examples as X
         from pipeline.train_q.environment import Environment
         from pipeline.train_q.evaluate import compare_partitions, predict, ranking, summarize
         from pipeline.train_q.report import partition_pictures, write_report
-        from pipeline.train_q.train import finetune, pretrain
+        from pipeline.train_q.train import finetune, pretrain, pretrain_in
 
         m, cfg, qcfg = ctx.manifest, ctx.manifest.train_q, ctx.manifest.networks.q
         threads = cfg.threads or ctx.threads
@@ -138,8 +140,19 @@ class TrainQStage(Stage):
         torch.manual_seed(ctx.seed32("init"))
         net = QNetwork(qcfg, CHANNELS).to(ctx.device)
         t0 = time.perf_counter()
-        pre_curve = pretrain(net, train_ex, qcfg, cfg, ctx.rng("pretrain"), work / "pretrain",
-                             ctx.device, tb, ctx.progress)
+        processes = m.runner.train_processes
+        if processes == 1:
+            pre_curve = pretrain(net, train_ex, qcfg, cfg, ctx.rng("pretrain"),
+                                 work / "pretrain", ctx.device, tb, ctx.progress)
+        else:  # data-parallel: rank 0's weights, curve and generator come back
+            state, pre_curve, _ = launch(
+                pretrain_in, processes, ctx.device,
+                {k: v.cpu() for k, v in net.state_dict().items()}, qcfg, CHANNELS, train_ex,
+                cfg, ctx.rng("pretrain").bit_generator.state, work / "pretrain",
+                threads=max(1, (threads or 1) // processes))
+            net.load_state_dict(state)
+            for step, loss in zip(pre_curve.steps, pre_curve.loss, strict=True):
+                tb.add_scalar("pretrain/loss", loss, step)
         t_pre = time.perf_counter() - t0
         save_q(ctx.out_dir / PRETRAINED, net, {"phase": "pretrained"})
         net.to(ctx.device)

@@ -37,6 +37,7 @@ import torch
 from pipeline.adaptive.algorithm2 import QModel
 from pipeline.adaptive.qfeatures import block_features
 from pipeline.adaptive.state import RESAMPLE
+from pipeline.distributed import SINGLE, World, global_sum, sharded
 from pipeline.manifest.schema import QNetworkConfig, TrainQConfig
 from pipeline.networks.qnet import QNetwork, decode_q, encode_q
 from pipeline.runner.checkpoint import load_checkpoint, save_checkpoint
@@ -66,14 +67,17 @@ def loss_of(net: QNetwork, x: torch.Tensor, target: torch.Tensor, weight: torch.
     ok = torch.isfinite(target)
     weight = torch.where(ok, weight, torch.zeros_like(weight))
     t = torch.where(ok, target, torch.zeros_like(target))
-    pixel = ((y - encode_q(t)) ** 2 * weight).sum() / weight.sum().clamp(min=1)
+    # Counts over the global batch in a data-parallel step (distributed.world).
+    pixel = ((y - encode_q(t)) ** 2 * weight).sum() / global_sum(weight.sum()).clamp(min=1)
     n = weight.sum(2)
     has = n > 0
-    if not has.any():
+    blocks = global_sum(has.sum().to(y.dtype))
+    if not blocks > 0:
         return pixel
     mean_y = (decode_q(y) * weight).sum(2) / n.clamp(min=1)
     mean_t = (t * weight).sum(2) / n.clamp(min=1)
-    tile = ((encode_q(mean_y) - encode_q(mean_t)) ** 2)[has].mean()
+    sq = (encode_q(mean_y) - encode_q(mean_t)) ** 2
+    tile = torch.where(has, sq, torch.zeros_like(sq)).sum() / blocks
     return pixel + TILE_WEIGHT * tile
 
 
@@ -105,18 +109,24 @@ def _restore(blob: bytes, net: QNetwork, opt: torch.optim.Optimizer,
     return s
 
 
-def _step(net: QNetwork, opt: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+def _step(net: QNetwork, opt: torch.optim.Optimizer, loss: torch.Tensor,
+          world: World = SINGLE) -> None:
     opt.zero_grad()
-    loss.backward()
+    (loss * world.loss_scale if world.size > 1 else loss).backward()
     torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
     opt.step()
 
 
 def pretrain(net: QNetwork, ex: dict[str, np.ndarray], qcfg: QNetworkConfig,
              cfg: TrainQConfig, rng: np.random.Generator, work: Path, device: str = "cpu",
-             writer: Any = None, progress: Callable[..., Any] | None = None) -> Curve:
-    """The deterministic pre-training (module docstring); resumes from ``work``."""
+             writer: Any = None, progress: Callable[..., Any] | None = None,
+             world: World = SINGLE) -> Curve:
+    """The deterministic pre-training (module docstring); resumes from ``work``. In a
+    data-parallel ``world`` every process draws the same minibatch and computes its shard;
+    rank 0 alone checkpoints (``pretrain_in``)."""
     work.mkdir(parents=True, exist_ok=True)
+    if world.size > 1:
+        device = world.device
     opt = torch.optim.Adam(net.parameters(), lr=qcfg.learning_rate)
     curve, step = Curve(), 0
     ck = load_checkpoint(work)
@@ -125,21 +135,24 @@ def pretrain(net: QNetwork, ex: dict[str, np.ndarray], qcfg: QNetworkConfig,
         curve = _restore(blob, net, opt, rng)["curve"]
     n = len(ex["x"])
     bar = progress(total=cfg.pretrain_steps, desc="pretrain", initial=step) if progress else None
+    model = world.wrap(net)
+    shard = world.shard(min(cfg.batch_size, n))
     net.train()
     running = []
     while step < cfg.pretrain_steps:
         idx = rng.choice(n, size=min(cfg.batch_size, n), replace=False)
-        x, t, w = _batch(ex, idx, device)
-        loss = loss_of(net, x, t, w)
-        _step(net, opt, loss)
+        x, t, w = _batch(ex, idx[shard], device)
+        with sharded(world):
+            loss = loss_of(model, x, t, w)
+        _step(net, opt, loss, world)
         step += 1
-        running.append(float(loss.detach()))
+        running.append(world.total(float(loss.detach())))
         if step % cfg.log_every == 0:
             curve.add(step, float(np.mean(running)))
             if writer is not None:
                 writer.add_scalar("pretrain/loss", curve.loss[-1], step)
             running = []
-        if step % cfg.checkpoint_every == 0 or step == cfg.pretrain_steps:
+        if world.main and (step % cfg.checkpoint_every == 0 or step == cfg.pretrain_steps):
             save_checkpoint(work, step, _state_bytes(
                 {"net": net.state_dict(), "opt": opt.state_dict(),
                  "rng": rng.bit_generator.state, "curve": curve}))
@@ -149,6 +162,22 @@ def pretrain(net: QNetwork, ex: dict[str, np.ndarray], qcfg: QNetworkConfig,
         bar.close()
     net.eval()
     return curve
+
+
+def pretrain_in(world: World, state: dict[str, torch.Tensor], qcfg: QNetworkConfig,
+                channels: int, ex: dict[str, np.ndarray], cfg: TrainQConfig,
+                rng_state: dict[str, Any], work: Path
+                ) -> tuple[dict[str, torch.Tensor], Curve, dict[str, Any]]:
+    """``pretrain`` as a process of ``world`` (``distributed.launch``'s entry), from the
+    network's ``state`` and the generator's state; returns the trained state (on the CPU), the
+    curve and the generator's state after it."""
+    net = QNetwork(qcfg, channels).to(world.device)
+    net.load_state_dict(state)
+    rng = np.random.default_rng()
+    rng.bit_generator.state = rng_state
+    curve = pretrain(net, ex, qcfg, cfg, rng, work, world.device, world=world)
+    return ({k: v.cpu() for k, v in net.state_dict().items()}, curve,
+            rng.bit_generator.state)
 
 
 @dataclass

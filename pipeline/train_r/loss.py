@@ -61,6 +61,7 @@ from __future__ import annotations
 
 import torch
 
+from pipeline.distributed import global_sum
 from pipeline.imaging import LUMINANCE
 
 REL_EPS = 0.01
@@ -75,7 +76,9 @@ def _masked_mean(err: torch.Tensor, mask: torch.Tensor, weight: torch.Tensor | N
     m = mask[:, None, None].to(err.dtype)
     if weight is not None:
         m = m * weight.to(err.dtype)[:, None, None, None, None]
-    count = mask.to(err.dtype).sum() * err.shape[1] * err.shape[2]
+    # The global batch's count in a data-parallel step (distributed.world): each process's
+    # loss is then its share of the one loss of the whole batch.
+    count = global_sum(mask.to(err.dtype).sum()) * err.shape[1] * err.shape[2]
     return (err * m).sum() / count.clamp(min=1.0)
 
 
@@ -123,7 +126,8 @@ def level_l2(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
 def spb_weights(spb: torch.Tensor, exponent: float) -> torch.Tensor:
     """Per-example loss weights ``spb^exponent`` over their batch mean (exponent 0: all 1)."""
     w = spb.to(torch.float32) ** exponent
-    return w / w.mean().clamp(min=1e-12)
+    n = global_sum(torch.tensor(float(w.numel()), device=w.device))
+    return w / (global_sum(w.sum()) / n).clamp(min=1e-12)
 
 
 LEVEL_FRACTION = 0.01

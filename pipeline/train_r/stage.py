@@ -52,6 +52,8 @@ def task_name(kind: str, inputs: str) -> str:
 class TrainRStage(Stage):
     name = "train_r"
     depends_on = ("groundtruth",)
+    renders = False
+    uses_torch = True
     code_modules = ("pipeline.train_r.examples", "pipeline.train_r.prepare",
                     "pipeline.train_r.augment", "pipeline.train_r.loss",
                     "pipeline.train_r.train", "pipeline.train_r.refine",
@@ -86,6 +88,7 @@ class TrainRStage(Stage):
     def run_task(self, ctx: TaskContext) -> None:
         import torch
 
+        from pipeline.distributed import launch
         from pipeline.networks.io import save_weights
         from pipeline.train_r.evaluate import (
             BLEND,
@@ -98,7 +101,7 @@ class TrainRStage(Stage):
         )
         from pipeline.train_r.prepare import prepare
         from pipeline.train_r.refine import train_blend
-        from pipeline.train_r.train import train_network
+        from pipeline.train_r.train import tensorboard_writer, train_network_in
 
         cfg, rcfg = ctx.manifest.train_r, ctx.manifest.networks.r
         # One torch thread per core this worker owns: more threads than cores stalls torch's
@@ -122,11 +125,6 @@ class TrainRStage(Stage):
         val_files = prepare([folders[f"validation/{t}"]
                              for t in ctx.task.inputs.get("validation", [])], cache)
 
-        def writer(path: Path) -> Any:
-            from torch.utils.tensorboard import SummaryWriter
-
-            return SummaryWriter(str(path))
-
         depths = set(ctx.manifest.groundtruth.dense_depths())
         if not depths:
             gt = ctx.manifest.groundtruth
@@ -134,11 +132,14 @@ class TrainRStage(Stage):
                              f"{gt.block_depths} has {gt.min_gt_samples_per_block} GT samples "
                              f"a block (groundtruth.min_gt_samples_per_block); raise "
                              f"gt_samples_per_cell or use coarser depths")
-        result = train_network(kind, train_files, rcfg, cfg, seed=ctx.seed32("train", kind),
-                               work=work, device=ctx.device, inputs=inputs,
-                               validation=val_files,
-                               progress=ctx.progress, writer_factory=writer, depths=depths)
-        net, norm = result.net, result.normalization
+        processes = ctx.manifest.runner.train_processes
+        result = launch(train_network_in, processes, ctx.device, kind, train_files, rcfg, cfg,
+                        seed=ctx.seed32("train", kind), work=work, device=ctx.device,
+                        inputs=inputs, validation=val_files,
+                        progress=ctx.progress if processes == 1 else None,
+                        writer_factory=tensorboard_writer, depths=depths,
+                        threads=max(1, (threads or 1) // processes) if processes > 1 else None)
+        net, norm = result.net.to(ctx.device), result.normalization
         head, blend_loss = None, None
         if cfg.blend_steps:
             (work / "blend").mkdir(parents=True, exist_ok=True)

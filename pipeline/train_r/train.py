@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from pipeline.distributed import SINGLE, World, sharded
 from pipeline.manifest.schema import RNetworkConfig, TrainRConfig
 from pipeline.networks import make_r_network
 from pipeline.networks.inputs import Normalization, child_counts
@@ -169,11 +170,22 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
                   validation: list[Path] | None = None,
                   progress: Callable[..., Any] | None = None,
                   writer_factory: Callable[[Path], Any] | None = None,
-                  depths: set[int] | None = None) -> TrainResult:
+                  depths: set[int] | None = None, world: World = SINGLE) -> TrainResult:
     """Train ``kind`` on input set ``inputs`` of the prepared example ``files`` (their
     examples of block ``depths``; None: all); resume from ``work``'s checkpoint. With
     ``validation`` files, the loss on a fixed sample of their examples is logged at every
-    checkpoint (``loss/validation``)."""
+    checkpoint (``loss/validation``).
+
+    In a data-parallel ``world`` (``distributed.launch``) every process draws the same global
+    batch and computes its shard; rank 0 alone validates, logs and checkpoints, and its result
+    is the run's. The weights equal a single process's on the same global batch."""
+    if world.size > 1:
+        device = world.device
+        if cfg.batch_size < world.size:
+            raise ValueError(f"train_r.batch_size {cfg.batch_size} is smaller than the "
+                             f"{world.size} data-parallel processes")
+    if not world.main:
+        validation, progress, writer_factory = None, None, None
     store = ExampleStore(files, cfg.cached_crops, depths)
     if len(store.index) == 0:
         raise ValueError("the train split has no examples")
@@ -200,6 +212,8 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
             best = (float(ck["best_loss"]), int(ck["best_step"]), ck["best"])
     if norm is None:
         norm = measure_normalization(store, inputs)
+    model = world.wrap(net)  # after loading: DDP starts from rank 0's (equal) weights
+    shard = world.shard(cfg.batch_size)
     writer = writer_factory(work / "tensorboard") if writer_factory else None
     val = validation_batch(validation or [], inputs, seed, depths)
     val_loss: float | None = None
@@ -211,28 +225,29 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
         b = store.batch(picks, inputs)
         if cfg.augment:
             b = augment(b, rng, cfg.dark_stripes)
-        x = to_tensors(b, device)
+        pixels += float(b["mask"].sum())
+        x = to_tensors({k: v[shard] for k, v in b.items()} if world.size > 1 else b, device)
         net.train()
-        weight = (spb_weights(x["spb"], cfg.spb_weight_exponent)
-                  if cfg.spb_weight_exponent else None)
-        loss = loss_fn(covered(net, norm, x), x["target"], x["mask"], x["reference"], weight,
-                       **loss_options(cfg))
+        with sharded(world):
+            weight = (spb_weights(x["spb"], cfg.spb_weight_exponent)
+                      if cfg.spb_weight_exponent else None)
+            loss = loss_fn(covered(model, norm, x), x["target"], x["mask"], x["reference"],
+                           weight, **loss_options(cfg))
         opt.zero_grad(set_to_none=True)
-        loss.backward()
+        (loss * world.loss_scale if world.size > 1 else loss).backward()
         if cfg.clip_grad_norm:
             torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.clip_grad_norm)
         opt.step()
-        last_loss = float(loss.detach())
+        last_loss = world.total(float(loss.detach()))  # every process sees the same value
         if not np.isfinite(last_loss):
             raise FloatingPointError(f"{kind}: loss is {last_loss} at step {step}")
-        pixels += float(b["mask"].sum())
         done = step + 1
         if writer is not None and (done % cfg.log_every == 0 or done == cfg.steps):
             dt = max(time.perf_counter() - t0, 1e-9)
             writer.add_scalar("loss/train", last_loss, done)
             writer.add_scalar("lr", opt.param_groups[0]["lr"], done)
             writer.add_scalar("throughput/pixels_per_s", pixels / dt, done)
-        if done % cfg.checkpoint_every == 0 or done == cfg.steps:
+        if world.main and (done % cfg.checkpoint_every == 0 or done == cfg.steps):
             if val is not None:
                 val_loss = validation_loss(net, norm, val, loss_fn, device, loss_options(cfg))
                 if writer is not None:
@@ -267,3 +282,18 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
         net.load_state_dict(best[2])
         val_loss, best_step = best[0], best[1]
     return TrainResult(net, norm, cfg.steps, seconds, last_loss, val_loss, best_step)
+
+
+def tensorboard_writer(path: Path) -> Any:
+    """A TensorBoard ``SummaryWriter`` logging to ``path``."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    return SummaryWriter(str(path))
+
+
+def train_network_in(world: World, *args: Any, **kwargs: Any) -> TrainResult:
+    """``train_network`` as a process of ``world`` (``distributed.launch``'s entry), its network
+    returned on the CPU."""
+    result = train_network(*args, world=world, **kwargs)
+    result.net = result.net.cpu()
+    return result
