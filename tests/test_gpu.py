@@ -64,7 +64,7 @@ def test_nccl_data_parallel_pretraining_matches_one_process(tmp_path):
     one = QNetwork(qcfg, CHANNELS).cuda()
     one.load_state_dict(init)
     pretrain(one, ex, qcfg, cfg, np.random.default_rng(1), tmp_path / "one", "cuda")
-    state, _, _ = launch(pretrain_in, 2, "cuda", init, qcfg, CHANNELS, ex, cfg,
+    state, _ = launch(pretrain_in, 2, "cuda", init, qcfg, CHANNELS, ex, cfg,
                          np.random.default_rng(1).bit_generator.state, tmp_path / "two")
     for k, v in one.state_dict().items():
         torch.testing.assert_close(state[k], v.cpu(), rtol=1e-3, atol=1e-5)

@@ -18,6 +18,7 @@ the row's tolerance.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -49,17 +50,27 @@ def _rel(a: float, b: float) -> float:
     return abs(a - b) / scale
 
 
-def _pairs(cpu: Path, gpu: Path, stage: str) -> list[tuple[str, Path, Path]]:
+@dataclass(frozen=True)
+class _Matched:
+    """A stage's tasks in both runs: (task id, cpu folder, gpu folder) of those in both, and
+    how many each run has."""
+
+    stage: str
+    pairs: list[tuple[str, Path, Path]]
+    n_cpu: int
+    n_gpu: int
+
+    def row(self, what: str, diffs: list[float], tol: float) -> dict[str, Any]:
+        worst = max(diffs) if diffs else None
+        return {"stage": self.stage, "compared": what, "tasks": len(diffs),
+                "cpu_tasks": self.n_cpu, "gpu_tasks": self.n_gpu, "max_rel_diff": worst,
+                "tolerance": tol,
+                "agree": bool(diffs) and self.n_cpu == self.n_gpu and worst <= tol}
+
+
+def _matched(cpu: Path, gpu: Path, stage: str) -> _Matched:
     a, b = _tasks(cpu, stage), _tasks(gpu, stage)
-    return [(t, a[t], b[t]) for t in sorted(set(a) & set(b))]
-
-
-def _row(stage: str, what: str, diffs: list[float], tol: float, n_cpu: int, n_gpu: int
-         ) -> dict[str, Any]:
-    worst = max(diffs) if diffs else None
-    return {"stage": stage, "compared": what, "tasks": len(diffs), "cpu_tasks": n_cpu,
-            "gpu_tasks": n_gpu, "max_rel_diff": worst, "tolerance": tol,
-            "agree": bool(diffs) and n_cpu == n_gpu and worst <= tol}
+    return _Matched(stage, [(t, a[t], b[t]) for t in sorted(set(a) & set(b))], len(a), len(b))
 
 
 def compare_runs(cpu: str | Path, gpu: str | Path) -> list[dict[str, Any]]:
@@ -69,52 +80,46 @@ def compare_runs(cpu: str | Path, gpu: str | Path) -> list[dict[str, Any]]:
     cpu, gpu = Path(cpu), Path(gpu)
     rows = []
 
-    def counts(stage: str) -> tuple[int, int]:
-        return len(_tasks(cpu, stage)), len(_tasks(gpu, stage))
-
-    pairs = _pairs(cpu, gpu, "scenegen")
-    rows.append(_row("scenegen", "preview mean", [
+    m = _matched(cpu, gpu, "scenegen")
+    rows.append(m.row("preview mean", [
         _rel(_exr_mean(a / "preview.exr"), _exr_mean(b / "preview.exr"))
-        for _, a, b in pairs if (a / "preview.exr").is_file()], RENDER_TOL, *counts("scenegen")))
-
-    pairs = _pairs(cpu, gpu, "groundtruth")
+        for _, a, b in m.pairs if (a / "preview.exr").is_file()], RENDER_TOL))
 
     def energy(folder: Path) -> float:
         crop = open_crop(folder)
         return float(crop.gt(slice(None)).astype(np.float64).sum())
 
-    rows.append(_row("groundtruth", "GT field energy per crop",
-                     [_rel(energy(a), energy(b)) for _, a, b in pairs], RENDER_TOL,
-                     *counts("groundtruth")))
-    rows.append(_row("groundtruth", "feature images' mean",
-                     [_rel(_exr_mean(a / "features.exr"), _exr_mean(b / "features.exr"))
-                      for _, a, b in pairs], RENDER_TOL, *counts("groundtruth")))
+    m = _matched(cpu, gpu, "groundtruth")
+    rows.append(m.row("GT field energy per crop",
+                      [_rel(energy(a), energy(b)) for _, a, b in m.pairs], RENDER_TOL))
+    rows.append(m.row("feature images' mean",
+                      [_rel(_exr_mean(a / "features.exr"), _exr_mean(b / "features.exr"))
+                       for _, a, b in m.pairs], RENDER_TOL))
 
     def final_loss(folder: Path, stage: str) -> float:
-        m = json.loads((folder / "metrics.json").read_text())
+        metrics = json.loads((folder / "metrics.json").read_text())
         if stage == "train_r":
-            return float(m["final_loss"])
-        curve = m["pretrain"].get("loss") or [np.nan]
+            return float(metrics["final_loss"])
+        curve = metrics["pretrain"].get("loss") or [np.nan]
         return float(curve[-1])
 
     for stage in ("train_r", "train_q"):
-        pairs = _pairs(cpu, gpu, stage)
-        rows.append(_row(stage, "final training loss",
-                         [_rel(final_loss(a, stage), final_loss(b, stage)) for _, a, b in pairs],
-                         TRAIN_TOL, *counts(stage)))
-
-    pairs = _pairs(cpu, gpu, "eval")
-    rows.append(_row("eval", "reference image mean",
-                     [_rel(_exr_mean(a / "images" / "reference.exr"),
-                           _exr_mean(b / "images" / "reference.exr")) for _, a, b in pairs],
-                     RENDER_TOL, *counts("eval")))
+        m = _matched(cpu, gpu, stage)
+        rows.append(m.row("final training loss",
+                          [_rel(final_loss(a, stage), final_loss(b, stage))
+                           for _, a, b in m.pairs], TRAIN_TOL))
 
     def verdicts(folder: Path) -> dict[str, bool]:
         rep = json.loads((folder / "report.json").read_text())
         return {k: bool(v.get("passed")) for k, v in rep["unbiasedness"].items()}
 
-    same = [0.0 if verdicts(a) == verdicts(b) else 1.0 for _, a, b in pairs]
-    rows.append(_row("eval", "unbiasedness verdicts (1: differ)", same, 0.0, *counts("eval")))
+    m = _matched(cpu, gpu, "eval")
+    rows.append(m.row("reference image mean",
+                      [_rel(_exr_mean(a / "images" / "reference.exr"),
+                            _exr_mean(b / "images" / "reference.exr")) for _, a, b in m.pairs],
+                      RENDER_TOL))
+    rows.append(m.row("unbiasedness verdicts (1: differ)",
+                      [0.0 if verdicts(a) == verdicts(b) else 1.0 for _, a, b in m.pairs], 0.0))
     return rows
 
 

@@ -47,13 +47,12 @@ def _die_with_parent(parent: int) -> None:
 
 
 def _entry(rank: int, fn: Callable[..., Any], size: int, device: str, folder: str,
-           threads: int | None, parent: int, args: tuple[Any, ...], kwargs: dict[str, Any]
+           threads: int, parent: int, args: tuple[Any, ...], kwargs: dict[str, Any]
            ) -> None:
     import torch.distributed as dist
 
     _die_with_parent(parent)
-    if threads:
-        torch.set_num_threads(threads)
+    torch.set_num_threads(threads)
     dev = _device_of(rank, device)
     if dev.startswith("cuda"):
         torch.cuda.set_device(dev)
@@ -72,13 +71,15 @@ def _entry(rank: int, fn: Callable[..., Any], size: int, device: str, folder: st
 def launch(fn: Callable[..., Any], processes: int, device: str, /, *args: Any,
            threads: int | None = None, **kwargs: Any) -> Any:
     """``fn(world, *args, **kwargs)`` in ``processes`` data-parallel processes; rank 0's
-    result. ``threads``: torch threads of each process (None: torch's default)."""
+    result. ``threads``: the task's torch threads, shared among its processes (each gets
+    ``threads // processes``, at least 1; None counts as 1)."""
     if processes <= 1:
         return fn(SINGLE if device == "cpu" else World(0, 1, device), *args, **kwargs)
     if device.startswith("cuda") and torch.cuda.device_count() < 1:
         raise RuntimeError("data-parallel training on cuda: torch sees no CUDA device")
     with tempfile.TemporaryDirectory(prefix="ddp-") as folder:
-        torch.multiprocessing.spawn(_entry, args=(fn, processes, device, folder, threads,
+        each = max(1, (threads or 1) // processes)
+        torch.multiprocessing.spawn(_entry, args=(fn, processes, device, folder, each,
                                                       os.getpid(), args, kwargs),
                                     nprocs=processes, join=True)
         return torch.load(Path(folder) / RESULT, weights_only=False)

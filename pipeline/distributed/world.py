@@ -6,8 +6,8 @@ the batch (masked pixels, valid entries) must then divide by the *global* count,
 or shards with fewer valid pixels would weigh more: inside ``sharded(world)``, ``global_sum``
 sums a statistic over every process (no gradient flows through it), and outside it, or in a
 single process, it is the identity. Each process's loss is then its share of the global loss;
-``loss_scale`` (the world size) undoes DDP's averaging, so the gradient is the single-process
-gradient of the same global batch, up to the order of float sums.
+``World.backward`` scales it by the world size, undoing DDP's averaging, so the gradient is the
+single-process gradient of the same global batch, up to the order of float sums.
 """
 
 from __future__ import annotations
@@ -41,11 +41,11 @@ class World:
         start = self.rank * q + min(self.rank, r)
         return slice(start, start + q + (self.rank < r))
 
-    @property
-    def loss_scale(self) -> float:
-        """What a shard's loss is multiplied by before ``backward``: DDP averages gradients
-        over processes, and each shard's loss is already its share of the global sum."""
-        return float(self.size)
+    def backward(self, loss: torch.Tensor) -> None:
+        """``loss.backward()`` for this process's shard: DDP averages gradients over the
+        processes, and each shard's loss is already its share of the global sum, so it is
+        scaled by the world size first (in a single process, nothing is scaled)."""
+        (loss * self.size if self.size > 1 else loss).backward()
 
     def wrap(self, net: torch.nn.Module) -> torch.nn.Module:
         """``net`` under DistributedDataParallel (gradients averaged in backward); ``net``

@@ -64,7 +64,6 @@ class RayExecutor(Executor):
         a running cluster (``ray://host:10001``, ``host:6379`` or ``auto``), None: a local
         instance with this machine's cores, stopped by ``close``."""
         ray = _ray()
-        self.address = address
         self.tasks_per_worker = max(1, tasks_per_worker)
         self.retries = max(0, retries)
         self.env = dict(env or {})

@@ -144,12 +144,12 @@ class TrainQStage(Stage):
         if processes == 1:
             pre_curve = pretrain(net, train_ex, qcfg, cfg, ctx.rng("pretrain"),
                                  work / "pretrain", ctx.device, tb, ctx.progress)
-        else:  # data-parallel: rank 0's weights, curve and generator come back
-            state, pre_curve, _ = launch(
+        else:  # data-parallel: rank 0's weights and curve come back
+            state, pre_curve = launch(
                 pretrain_in, processes, ctx.device,
                 {k: v.cpu() for k, v in net.state_dict().items()}, qcfg, CHANNELS, train_ex,
                 cfg, ctx.rng("pretrain").bit_generator.state, work / "pretrain",
-                threads=max(1, (threads or 1) // processes))
+                threads=threads)
             net.load_state_dict(state)
             for step, loss in zip(pre_curve.steps, pre_curve.loss, strict=True):
                 tb.add_scalar("pretrain/loss", loss, step)

@@ -112,7 +112,7 @@ def _restore(blob: bytes, net: QNetwork, opt: torch.optim.Optimizer,
 def _step(net: QNetwork, opt: torch.optim.Optimizer, loss: torch.Tensor,
           world: World = SINGLE) -> None:
     opt.zero_grad()
-    (loss * world.loss_scale if world.size > 1 else loss).backward()
+    world.backward(loss)
     torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
     opt.step()
 
@@ -125,8 +125,6 @@ def pretrain(net: QNetwork, ex: dict[str, np.ndarray], qcfg: QNetworkConfig,
     data-parallel ``world`` every process draws the same minibatch and computes its shard;
     rank 0 alone checkpoints (``pretrain_in``)."""
     work.mkdir(parents=True, exist_ok=True)
-    if world.size > 1:
-        device = world.device
     opt = torch.optim.Adam(net.parameters(), lr=qcfg.learning_rate)
     curve, step = Curve(), 0
     ck = load_checkpoint(work)
@@ -167,17 +165,16 @@ def pretrain(net: QNetwork, ex: dict[str, np.ndarray], qcfg: QNetworkConfig,
 def pretrain_in(world: World, state: dict[str, torch.Tensor], qcfg: QNetworkConfig,
                 channels: int, ex: dict[str, np.ndarray], cfg: TrainQConfig,
                 rng_state: dict[str, Any], work: Path
-                ) -> tuple[dict[str, torch.Tensor], Curve, dict[str, Any]]:
+                ) -> tuple[dict[str, torch.Tensor], Curve]:
     """``pretrain`` as a process of ``world`` (``distributed.launch``'s entry), from the
-    network's ``state`` and the generator's state; returns the trained state (on the CPU), the
-    curve and the generator's state after it."""
+    network's ``state`` and the generator's state; returns the trained state (on the CPU) and
+    the curve."""
     net = QNetwork(qcfg, channels).to(world.device)
     net.load_state_dict(state)
     rng = np.random.default_rng()
     rng.bit_generator.state = rng_state
     curve = pretrain(net, ex, qcfg, cfg, rng, work, world.device, world=world)
-    return ({k: v.cpu() for k, v in net.state_dict().items()}, curve,
-            rng.bit_generator.state)
+    return {k: v.cpu() for k, v in net.state_dict().items()}, curve
 
 
 @dataclass

@@ -138,7 +138,7 @@ class TrainRStage(Stage):
                         inputs=inputs, validation=val_files,
                         progress=ctx.progress if processes == 1 else None,
                         writer_factory=tensorboard_writer, depths=depths,
-                        threads=max(1, (threads or 1) // processes) if processes > 1 else None)
+                        threads=threads)
         net, norm = result.net.to(ctx.device), result.normalization
         head, blend_loss = None, None
         if cfg.blend_steps:

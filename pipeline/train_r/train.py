@@ -180,7 +180,6 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
     batch and computes its shard; rank 0 alone validates, logs and checkpoints, and its result
     is the run's. The weights equal a single process's on the same global batch."""
     if world.size > 1:
-        device = world.device
         if cfg.batch_size < world.size:
             raise ValueError(f"train_r.batch_size {cfg.batch_size} is smaller than the "
                              f"{world.size} data-parallel processes")
@@ -226,7 +225,7 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
         if cfg.augment:
             b = augment(b, rng, cfg.dark_stripes)
         pixels += float(b["mask"].sum())
-        x = to_tensors({k: v[shard] for k, v in b.items()} if world.size > 1 else b, device)
+        x = to_tensors({k: v[shard] for k, v in b.items()}, device)
         net.train()
         with sharded(world):
             weight = (spb_weights(x["spb"], cfg.spb_weight_exponent)
@@ -234,7 +233,7 @@ def train_network(kind: str, files: list[Path], rcfg: RNetworkConfig, cfg: Train
             loss = loss_fn(covered(model, norm, x), x["target"], x["mask"], x["reference"],
                            weight, **loss_options(cfg))
         opt.zero_grad(set_to_none=True)
-        (loss * world.loss_scale if world.size > 1 else loss).backward()
+        world.backward(loss)
         if cfg.clip_grad_norm:
             torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.clip_grad_norm)
         opt.step()
@@ -292,8 +291,8 @@ def tensorboard_writer(path: Path) -> Any:
 
 
 def train_network_in(world: World, *args: Any, **kwargs: Any) -> TrainResult:
-    """``train_network`` as a process of ``world`` (``distributed.launch``'s entry), its network
-    returned on the CPU."""
-    result = train_network(*args, world=world, **kwargs)
+    """``train_network`` as a process of ``world`` (``distributed.launch``'s entry) on the
+    world's device, its network returned on the CPU."""
+    result = train_network(*args, **(kwargs | {"world": world, "device": world.device}))
     result.net = result.net.cpu()
     return result

@@ -81,7 +81,7 @@ def test_two_processes_pretrain_the_q_network_to_one_process_weights(
     one = QNetwork(QCFG, CHANNELS)
     one.load_state_dict(init)
     curve = pretrain(one, ex, QCFG, cfg, np.random.default_rng(1), tmp_path / "one")
-    state, curve2, _ = launch(pretrain_in, 2, "cpu", init, QCFG, CHANNELS, ex, cfg,
+    state, curve2 = launch(pretrain_in, 2, "cpu", init, QCFG, CHANNELS, ex, cfg,
                               np.random.default_rng(1).bit_generator.state, tmp_path / "two",
                               threads=1)
     for k, v in one.state_dict().items():
