@@ -88,7 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Copy the R- and Q-network of a run that went through "
                        "train_r and train_q into a checkpoint folder with card.json and "
                        "MODEL_CARD.md (pipeline/models/cpu is the shipped one).")
-    p.add_argument("--run", type=Path, required=True, help="the run folder (e.g. runs/cpu)")
+    p.add_argument("--run", type=Path, default=None, help="the run folder (e.g. runs/cpu); "
+                   "without it, --cost and --cost-uniform update the card of the checkpoint "
+                   "at --out")
     p.add_argument("--out", type=Path, required=True, help="the checkpoint folder")
     p.add_argument("--seconds-per-pixel", type=float, default=None,
                    help="the measured preprocessing of 'ours' per film pixel, for the card "
@@ -96,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cost", type=Path, default=None, metavar="JSON",
                    help="a 'bench learned-cost --json' result: its seconds a megapixel per "
                    "film size go on the card, the evaluation's prediction of the field's time")
+    p.add_argument("--cost-uniform", type=Path, default=None, metavar="JSON",
+                   help="a 'bench learned-cost --uniform-spb N --json' result: the same for "
+                   "ours-r-only's field")
     from pipeline.bench.cli import add_bench_parser
     from pipeline.eval.cli import add_eval_scene_parser
     from pipeline.plugin.cli import add_render_parser
@@ -205,14 +210,28 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "render":
             return args.render_func(args)
         if args.command == "ship-checkpoint":
-            from pipeline.adaptive.checkpoint import ship
+            from pipeline.adaptive.checkpoint import ship, update_cost_curves
 
+            if args.run is None:
+                if args.cost is None and args.cost_uniform is None:
+                    raise InputError("ship-checkpoint: give --run, or --cost / --cost-uniform "
+                                     "to update the card of the checkpoint at --out")
+                command = " ".join(["python -m pipeline ship-checkpoint", "--out", str(args.out)]
+                                   + ([f"--cost {args.cost}"] if args.cost else [])
+                                   + ([f"--cost-uniform {args.cost_uniform}"]
+                                      if args.cost_uniform else []))
+                update_cost_curves(args.out, command, args.cost, args.cost_uniform)
+                print(f"{args.out}: cost curves updated, model card {args.out / 'MODEL_CARD.md'}")
+                return EXIT_OK
             command = " ".join(["python -m pipeline ship-checkpoint", "--run", str(args.run),
                                 "--out", str(args.out)]
                                + ([f"--seconds-per-pixel {args.seconds_per_pixel:g}"]
                                   if args.seconds_per_pixel is not None else [])
-                               + ([f"--cost {args.cost}"] if args.cost is not None else []))
-            card = ship(args.run, args.out, command, args.seconds_per_pixel, args.cost)
+                               + ([f"--cost {args.cost}"] if args.cost is not None else [])
+                               + ([f"--cost-uniform {args.cost_uniform}"]
+                                  if args.cost_uniform is not None else []))
+            card = ship(args.run, args.out, command, args.seconds_per_pixel, args.cost,
+                        args.cost_uniform)
             print(f"{args.out}: {card['size']['bytes'] / 1e6:.2f} MB, model card "
                   f"{args.out / 'MODEL_CARD.md'}")
             return EXIT_OK

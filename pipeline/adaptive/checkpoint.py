@@ -58,18 +58,26 @@ class LearnedCheckpoint:
         time before it has run on a scene."""
         return float(self.card.get("seconds_per_pixel", 8e-3))
 
-    def predicted_seconds(self, pixels: int) -> float:
+    def predicted_seconds(self, pixels: int, uniform_spb: int | None = None) -> float:
         """The learned field's time on a film of ``pixels``: the card's measured curve
         (``bench learned-cost``, seconds a megapixel against film pixels, interpolated in log
-        pixels and held at its ends) where it has one, else ``seconds_per_pixel``."""
+        pixels and held at its ends) where it has one, else ``seconds_per_pixel``. With
+        ``uniform_spb`` (``ours-r-only``'s field: uniform blocks, no Q-network) the card's
+        uniform curve where it has one, scaled up by ``uniform_spb`` over its samples a block
+        where more (the tracing, most of it, grows with them; fewer are not scaled down)."""
         import numpy as np
 
-        pts = sorted((float(p["pixels"]), float(p["s_per_mp"]))
-                     for p in (self.card.get("cost_curve") or {}).get("points", []))
+        curve = self.card.get("cost_curve") or {}
+        scale = 1.0
+        uniform = self.card.get("cost_curve_uniform")
+        if uniform_spb is not None and uniform:
+            curve = uniform
+            scale = max(1.0, int(uniform_spb) / max(int(uniform.get("uniform_spb") or 1), 1))
+        pts = sorted((float(p["pixels"]), float(p["s_per_mp"])) for p in curve.get("points", []))
         if not pts:
             return self.seconds_per_pixel * pixels
         x, y = np.log([p for p, _ in pts]), np.array([s for _, s in pts])
-        return float(np.interp(np.log(max(pixels, 1)), x, y)) * pixels / 1e6
+        return scale * float(np.interp(np.log(max(pixels, 1)), x, y)) * pixels / 1e6
 
 
 @contextmanager
@@ -163,12 +171,50 @@ def cost_curve(bench: str | Path) -> dict[str, Any]:
         raise InputError(f"{bench}: not a 'bench learned-cost --json' result ({e})") from None
     if not points:
         raise InputError(f"{bench}: no widths")
-    return {"scene": doc.get("scene"), "threads": doc.get("threads"), "points": points}
+    return {"scene": doc.get("scene"), "threads": doc.get("threads"),
+            "uniform_spb": doc.get("uniform_spb"), "points": points}
+
+
+def set_cost_curves(card: dict[str, Any], cost: str | Path | None = None,
+                    cost_uniform: str | Path | None = None) -> dict[str, Any]:
+    """``card`` with the curve of ``cost`` (Algorithm 2's field) and of ``cost_uniform`` (a
+    ``bench learned-cost --uniform-spb`` result: ``ours-r-only``'s field) where given."""
+    card = dict(card)
+    if cost is not None:
+        curve = cost_curve(cost)
+        if curve["uniform_spb"] is not None:
+            raise InputError(f"{cost}: times uniform blocks (--uniform-spb), not Algorithm 2: "
+                             "give it as the uniform curve")
+        card["cost_curve"] = curve
+    if cost_uniform is not None:
+        curve = cost_curve(cost_uniform)
+        if curve["uniform_spb"] is None:
+            raise InputError(f"{cost_uniform}: times Algorithm 2, not uniform blocks: run "
+                             "bench learned-cost with --uniform-spb")
+        card["cost_curve_uniform"] = curve
+    return card
+
+
+def update_cost_curves(folder: str | Path, command: str, cost: str | Path | None = None,
+                       cost_uniform: str | Path | None = None) -> dict[str, Any]:
+    """Put new measured cost curves on the card of the checkpoint in ``folder`` (card.json and
+    MODEL_CARD.md rewritten, atomically; the networks untouched). Returns the card."""
+    from pipeline.storage.atomic import atomic_write_text
+
+    folder = Path(folder)
+    path = folder / CARD
+    with _readable(path):
+        card = json.loads(path.read_text())
+    card = set_cost_curves(card, cost, cost_uniform)
+    card["cost_command"] = command
+    atomic_write_text(path, json.dumps(card, indent=1, sort_keys=True) + "\n")
+    atomic_write_text(folder / "MODEL_CARD.md", card_markdown(card))
+    return card
 
 
 def ship(run: str | Path, out: str | Path, command: str,
-         seconds_per_pixel: float | None = None, cost: str | Path | None = None
-         ) -> dict[str, Any]:
+         seconds_per_pixel: float | None = None, cost: str | Path | None = None,
+         cost_uniform: str | Path | None = None) -> dict[str, Any]:
     """Copy the R- and Q-network of pipeline run ``run`` into checkpoint folder ``out`` with
     its model card; ``cost``: a ``bench learned-cost --json`` result whose curve the card
     keeps (the evaluation's prediction of the field's time). Returns the card."""
@@ -227,8 +273,7 @@ def ship(run: str | Path, out: str | Path, command: str,
     }
     if seconds_per_pixel is not None:
         card["seconds_per_pixel"] = float(seconds_per_pixel)
-    if cost is not None:
-        card["cost_curve"] = cost_curve(cost)
+    card = set_cost_curves(card, cost, cost_uniform)
     atomic_write_text(out / CARD, json.dumps(card, indent=1, sort_keys=True) + "\n")
     atomic_write_text(out / "MODEL_CARD.md", card_markdown(card))
     return card
@@ -299,4 +344,14 @@ def card_markdown(card: dict[str, Any]) -> str:
         lines += [f"| {p['pixels']} | {p['s_per_mp']:.0f} | {p['rays_per_px']:.0f} |"
                   for p in curve["points"]]
         lines.append("")
+    uniform = card.get("cost_curve_uniform")
+    if uniform:
+        lines += [f"`ours-r-only`'s field (uniform depth-1 blocks of {uniform['uniform_spb']} "
+                  f"samples, no Q-network) measured the same way on `{uniform.get('scene')}`:",
+                  "", "| film pixels | s / MP | rays / px |", "|---|---|---|"]
+        lines += [f"| {p['pixels']} | {p['s_per_mp']:.0f} | {p['rays_per_px']:.0f} |"
+                  for p in uniform["points"]]
+        lines.append("")
+    if card.get("cost_command"):
+        lines += [f"Cost curves last set by `{card['cost_command']}`.", ""]
     return "\n".join(lines)

@@ -208,7 +208,8 @@ def _bench_learned_cost(args: argparse.Namespace) -> int:
     r = bench_learned_cost(args.scene, widths, checkpoint=args.checkpoint,
                            max_depth=args.max_depth, repeats=args.repeats, seed=args.seed,
                            variant=args.variant, actions_per_step=args.actions_per_step,
-                           block_stop=args.block_stop, tile_batch=args.tile_batch)
+                           block_stop=args.block_stop, tile_batch=args.tile_batch,
+                           uniform_spb=args.uniform_spb)
     line = "; ".join(f"{x['width']} px: {x['s_per_mp']:.0f} s/MP, {x['rays_per_px']:.0f} rays/px,"
                      f" {x['bytes_per_px'] or 0:.0f} B/px, "
                      + ("no path" if x["ratio"] is None else f"{x['ratio']:.2f}x path")
@@ -418,6 +419,8 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
                     "per tile per step (default: the checkpoint's)")
     lc.add_argument("--block-stop", type=float, default=None, help="Algorithm 2's per-block "
                     "stop share (default: the checkpoint's)")
+    lc.add_argument("--uniform-spb", type=int, default=None, help="time ours-r-only's field: "
+                    "uniform depth-1 blocks of this many samples, no Q-network")
     lc.add_argument("--tile-batch", type=int, default=None, help="tiles in flight at once "
                     "(default 4)")
     lc.add_argument("--repeats", type=int, default=3, help="timed path renders (default 3; 0: "

@@ -43,10 +43,12 @@ def bench_learned_cost(scene_spec: str, widths: list[int], *, checkpoint: str | 
                        max_depth: int = 8, repeats: int = 3, seed: int = 0,
                        variant: str = "llvm_ad_rgb", work: str | Path | None = None,
                        actions_per_step: int | None = None, block_stop: float | None = None,
-                       tile_batch: int | None = None) -> dict[str, Any]:
+                       tile_batch: int | None = None,
+                       uniform_spb: int | None = None) -> dict[str, Any]:
     """The module docstring's table; ``actions_per_step``, ``block_stop`` (None: the
     checkpoint's) and ``tile_batch`` (None: ``learn_field``'s) change how the field is
-    built."""
+    built; ``uniform_spb`` times ``ours-r-only``'s field instead (uniform depth-1 blocks of that
+    many samples, no Q-network)."""
     import gc
     from dataclasses import replace
 
@@ -66,7 +68,9 @@ def bench_learned_cost(scene_spec: str, widths: list[int], *, checkpoint: str | 
         ck = replace(ck, actions_per_step=int(actions_per_step))
     if block_stop is not None:
         ck = replace(ck, block_stop=float(block_stop))
-    build = {} if tile_batch is None else {"tile_batch": int(tile_batch)}
+    build: dict[str, Any] = {} if tile_batch is None else {"tile_batch": int(tile_batch)}
+    if uniform_spb is not None:
+        build["uniform_spb"] = int(uniform_spb)
     tmp = tempfile.TemporaryDirectory(prefix="learned-cost-") if work is None else None
     root = Path(tmp.name if tmp else work)
 
@@ -127,6 +131,7 @@ def bench_learned_cost(scene_spec: str, widths: list[int], *, checkpoint: str | 
             "variant": variant, "max_depth": max_depth, "threads": dr.thread_count(),
             "limits": {"max_depth": ck.limits.max_depth, "max_spb": ck.limits.max_spb,
                        "max_actions": ck.limits.max_actions},
+            "uniform_spb": uniform_spb,
             "actions_per_step": ck.actions_per_step, "block_stop": ck.block_stop,
             "tile_batch": times["tile_batch"],
             "widths": rows, "ratio": last["ratio"]}

@@ -16,14 +16,17 @@
 ``ours`` gets out of the way three times. It renders with the path tracer, without running
 Algorithm 2, when its preprocessing (Algorithm 2, the selection probability, the gate) is
 predicted to take more than ``ours_max_fraction`` of the budget (its last measured cost per
-pixel on this scene, else the checkpoint's), or, with the gate on, when a cheap probe
-(``headroom``, measured on the evaluation's first run of a scene and reused by the others) shows
-that even a perfect first-bounce guide, at the least cost of the guided integrator, would lower the
-path tracer's variance times time by less than ``MIN_HEADROOM`` (most of the variance can live
-in later bounces that a first-bounce guide does not touch; and with NEE on the guided
-integrator, Python, costs more per sample than Mitsuba's C++ ``path``); and after Algorithm 2, its
-gate renders a few probe rounds with both integrators and guides only where the measured
-variance ratio times the cost ratio promises a gain.
+pixel on this scene, else the checkpoint card's curve: Algorithm 2's, or for ``ours-r-only``
+the uniform blocks'), or, with the gate on, when a cheap probe (``headroom``, measured on the
+evaluation's first run of a scene and reused by the others) shows that even a perfect
+first-bounce guide, at the least cost of the guided integrator and in the time the field's
+predicted cost leaves (a share f of the budget is lost to the render: the guide must keep less
+than (1 - f)(1 - ``MIN_HEADROOM``) of the variance times cost), would lower the path tracer's
+error at equal time by less than ``MIN_HEADROOM`` (most of the variance can live in later
+bounces that a first-bounce guide does not touch; and with NEE on the guided integrator,
+Python, costs more per sample than Mitsuba's C++ ``path``); and after Algorithm 2, its gate
+renders a few probe rounds with both integrators and guides only where the measured variance
+ratio times the cost ratio promises a gain.
 """
 
 from __future__ import annotations
@@ -41,8 +44,8 @@ from pipeline.seeds import uint32_seed
 
 MIN_HEADROOM = 0.1
 """``ours`` runs Algorithm 2 only where a perfect first-bounce guide, at the guided integrator's
-least cost, would lower the path tracer's variance times time by at least this share
-(``headroom``)."""
+least cost and in the time the field leaves, would lower the path tracer's error at equal time
+by at least this share (``headroom``)."""
 ALPHA_MAX = 0.5
 """The learned guide's largest selection probability: its field is a prediction, and one-sample
 MIS with the BSDF at alpha <= 0.5 is at most twice BSDF sampling's variance wherever it errs."""
@@ -121,6 +124,7 @@ class Ours(Method):
     def __init__(self, r_only: bool = False) -> None:
         self.r_only = r_only
         self.name = "ours-r-only" if r_only else "ours"
+        self.field_kind = "uniform blocks" if r_only else "Algorithm 2"
         self._last: PilotGuide | None = None
 
     def _predicted_s(self, ec: EvalContext) -> float:
@@ -129,7 +133,9 @@ class Ours(Method):
         measured = ec.shared.get(f"{self.name}:seconds_per_pixel")
         # This scene's own last run, once there is one; before it, the card's measured curve
         # (its compiles paid once a process, as here).
-        return measured * w * h if measured is not None else ck.predicted_seconds(w * h)
+        if measured is not None:
+            return measured * w * h
+        return ck.predicted_seconds(w * h, ec.settings.r_only_spb if self.r_only else None)
 
     def run(self, ec: EvalContext, budget_s: float, seed: int, on_round=None) -> BudgetRun:
         t_start = time.perf_counter()
@@ -138,8 +144,9 @@ class Ours(Method):
         if predicted > limit:
             run = render_budget(ec.mi, ec.scene, ec.path_integrator(), budget_s, seed, t_start,
                                 on_round=on_round)
-            run.extra = {"gate": "path", "gate_reason": f"Algorithm 2 predicted {predicted:.3g}"
-                         f" s > {limit:.3g} s", "learned_predicted_s": predicted}
+            run.extra = {"gate": "path", "gate_reason": f"{self.field_kind} predicted "
+                         f"{predicted:.3g} s > {limit:.3g} s", "learned_predicted_s": predicted,
+                         "learned_field": "not built"}
             return run
         # Without the gate (``--no-gate``) no measured cost decides: the headroom is not probed.
         # With it, a scene's headroom is measured once an evaluation: later runs (repeats,
@@ -150,13 +157,18 @@ class Ours(Method):
             room = {**ec.shared["headroom"], "prior": [], "seconds": 0.0, "cached": True}
         else:
             room = ec.shared["headroom"] = headroom(ec, seed)
-        if ec.guide.gate and room["best_ratio"] * room["cost_floor"] > 1.0 - MIN_HEADROOM:
+        # The field's predicted time is lost to the render: a perfect guide must pay it back.
+        after = 1.0 - min(predicted / budget_s, 0.99)
+        if ec.guide.gate and (room["best_ratio"] * room["cost_floor"] / after
+                              > 1.0 - MIN_HEADROOM):
             run = render_budget(ec.mi, ec.scene, ec.path_integrator(), budget_s, seed, t_start,
                                 on_round=on_round)
             run.prior += room["prior"]
             run.extra = {"gate": "path", "gate_reason": f"no headroom: a perfect first-bounce "
                          f"guide would keep {room['best_ratio']:.2f} of the variance at "
-                         f"{room['cost_floor']:.2f}x the cost",
+                         f"{room['cost_floor']:.2f}x the cost, in the {after:.0%} of the budget "
+                         f"the field's {predicted:.3g} s leave",
+                         "learned_field": "not built",
                          "headroom_best_ratio": room["best_ratio"],
                          "headroom_cost_floor": room["cost_floor"],
                          "headroom_s": room["seconds"],
@@ -177,7 +189,8 @@ class Ours(Method):
         run = _render_guided(ec, guide, ec.guide, budget_s, seed, t_start, on_round,
                              measured=True)
         run.prior += room["prior"]
-        run.extra.update({"headroom_best_ratio": room["best_ratio"],
+        run.extra.update({"learned_field": self.field_kind,
+                          "headroom_best_ratio": room["best_ratio"],
                           "headroom_cost_floor": room["cost_floor"],
                           "headroom_s": room["seconds"],
                           "headroom_cached": bool(room.get("cached"))})

@@ -110,14 +110,42 @@ def timed_rounds(ec: EvalContext, integrator: Any, spp: int, seeds: list[int]
     return times, imgs
 
 
+MIN_PROBE_GAIN = 0.05
+"""The gate builds and probes a guide only where, at the guided integrator's least cost and in
+the time its probe leaves of the budget, the predicted variance ratio promises at least this
+much less error than ``path``: a probe that says no is time lost (a build, a compile, guided
+rounds that enter no image), and a gain of a few per cent cannot repay it."""
+COST_PRIOR = 1.0
+"""The guided integrator's cost per sample over ``path``'s that the probe decision assumes when
+the scene's least cost (``learned.headroom``'s ``cost_floor``) is not measured: ``bench guided``
+puts it at 0.98-1.09 on the shared scenes (docs/guided.md)."""
+
+
+def worth_probing(ec: EvalContext, predicted: float, budget_s: float | None
+                  ) -> tuple[bool, dict[str, Any]]:
+    """Whether a guide of predicted variance ratio ``predicted`` is worth the gate's probe on a
+    budget of ``budget_s``: ``predicted * floor / (1 - share) < 1 - MIN_PROBE_GAIN``, where
+    ``floor`` is the scene's least cost of guiding and ``share`` the last probe's time on this
+    scene over the budget (0 before the first)."""
+    room = ec.shared.get("headroom") or {}
+    floor = float(room.get("cost_floor") or COST_PRIOR)
+    probe_s = float(ec.shared.get("gate:probe_s", 0.0))
+    share = min(probe_s / budget_s, 0.99) if budget_s else 0.0
+    keep = predicted * floor / (1.0 - share)
+    return keep < 1.0 - MIN_PROBE_GAIN, {"probe_cost_floor": floor, "probe_share": share,
+                                         "probe_predicted_keep": keep}
+
+
 def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
-         rounds: int = 4, measured: bool = False
+         rounds: int = 4, measured: bool = False, budget_s: float | None = None
          ) -> tuple[Any, dict[str, Any], list[tuple[int, np.ndarray]]]:
     """The integrator to render with: ``build()`` (the guided one) if guiding promises a gain
     at its cost, else Mitsuba's ``path``; the decision, and the probe images it rendered.
 
     A guide cannot help where its alpha is 0 everywhere, or where its predicted variance ratio
-    (``predicted_variance_ratio``) is at least 1: then ``path`` goes on without building the
+    (``predicted_variance_ratio``) is at least 1, and is not worth a probe where that ratio at
+    the scene's least cost, in the time the probe leaves of ``budget_s``, promises less than
+    ``MIN_PROBE_GAIN`` (``worth_probing``): then ``path`` goes on without building the
     guided integrator. Otherwise both render ``rounds`` short probe rounds, timed (the guided
     one after a compile), and guiding goes on where ``predicted * cost < 1`` (``cost``: its
     time per sample over path's, each render's fixed cost, from two 1-spp renders, apart).
@@ -155,6 +183,13 @@ def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
                                 "gate_variance_from": source}
     if predicted >= 1.0:
         return path, {"gate": "path", "gate_reason": "no gain predicted", **decision}, prior
+    worth, why = worth_probing(ec, predicted, budget_s)
+    decision.update(why)
+    if not worth:
+        return path, {"gate": "path", "gate_reason": f"no gain worth a probe: predicted "
+                      f"{predicted:.2f} x cost {why['probe_cost_floor']:.2f} at least, in "
+                      f"{1 - why['probe_share']:.0%} of the budget",
+                      "gate_probe_spp": sum(n for n, _ in prior), **decision}, prior
     # The cost ratio is the integrator's and the scene's, not the run's: once measured on this
     # scene it decides a losing guide without building, compiling and probing it again.
     cost_key = f"gate:cost_ratio:{guide.frame}"
@@ -183,6 +218,8 @@ def gate(ec: EvalContext, guide: PilotGuide, build: Any, given: bool = False,
     per_p = max(t_path / rounds - fixed["path"], 0.05 * t_path / rounds)
     cost = per_g / max(per_p, 1e-9)
     ec.shared[cost_key] = cost
+    # What a probe costs on this scene: the next decision weighs its gain against it.
+    ec.shared["gate:probe_s"] = t_build + t_guided + t_fixed
     use = predicted * cost < 1.0
     if measured:
         # A guide whose promise rests on its own field: the probes judge it. The decision then
@@ -220,7 +257,7 @@ def _render_guided(ec: EvalContext, guide: PilotGuide, cfg: GuideConfig, budget_
     prior: list[tuple[int, np.ndarray]] = []
     if cfg.gate:
         integrator, decision, prior = gate(ec, guide, lambda: _guided(ec, guide), given,
-                                           measured=measured)
+                                           measured=measured, budget_s=budget_s)
     else:
         integrator = _guided(ec, guide)
     run = render_budget(ec.mi, ec.scene, integrator, budget_s, seed, t_start, on_round=on_round)

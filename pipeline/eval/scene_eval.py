@@ -380,6 +380,10 @@ def reference_adequacy(ref_rmse: float, results: list[Any], budget: float) -> di
     return out
 
 
+GATE_KEYS = ("gate", "gate_reason", "learned_field", "gate_waste_s")
+"""What each repeat's entry keeps of its run's gate: the report says per repeat what rendered."""
+
+
 def _median_run(runs: list[Any]) -> Any:
     """The ``report.MethodResult`` with the median rMSE (the lower middle one of an even count);
     with several runs, every run's (repeat, rMSE, trimmed rMSE, spp, time) is listed in its
@@ -391,7 +395,7 @@ def _median_run(runs: list[Any]) -> Any:
     mid.extra["repeats"] = [{"repeat": r.extra["repeat"], "rmse": r.rmse,
                              "rmse_trimmed": r.rmse_trimmed, "spp": r.spp, "time_s": r.time_s,
                              "preprocess_s": r.extra.get("preprocess_s"),
-                             **({"gate": r.extra["gate"]} if "gate" in r.extra else {})}
+                             **{k: r.extra[k] for k in GATE_KEYS if k in r.extra}}
                             for r in runs]
     return mid
 

@@ -154,3 +154,54 @@ def test_the_predicted_time_follows_the_cards_measured_curve(tmp_path):
     bad.write_text("{}")
     with pytest.raises(InputError, match=str(bad)):
         cost_curve(bad)
+
+
+def test_the_r_only_field_is_predicted_from_its_own_curve(tmp_path):
+    """``ours-r-only``'s field (uniform blocks) has its own measured curve on the card, scaled
+    up where it draws more samples a block than it was measured at (never down); a card
+    without one predicts it as Algorithm 2's. ``update_cost_curves`` rewrites card.json and
+    MODEL_CARD.md of a checkpoint folder and refuses a curve of the other kind, naming it."""
+    import dataclasses
+    import json
+    import shutil
+
+    from pipeline.adaptive.checkpoint import (
+        CARD,
+        cost_curve,
+        load_checkpoint,
+        update_cost_curves,
+    )
+    from pipeline.errors import InputError
+
+    def bench(name, s_per_mp, spb):
+        path = tmp_path / name
+        path.write_text(json.dumps({"scene": "s", "threads": 2, "uniform_spb": spb, "widths": [
+            {"pixels": 10_000, "s_per_mp": s_per_mp, "rays_per_px": 256.0}]}))
+        return path
+
+    a2, uni = bench("a2.json", 2000.0, None), bench("uniform.json", 600.0, 16)
+    ck = load_checkpoint()
+    card = {"cost_curve": cost_curve(a2), "cost_curve_uniform": cost_curve(uni)}
+    both = dataclasses.replace(ck, card=card)
+    assert both.predicted_seconds(10_000) == pytest.approx(20.0)
+    assert both.predicted_seconds(10_000, 16) == pytest.approx(6.0)
+    assert both.predicted_seconds(10_000, 32) == pytest.approx(12.0)
+    assert both.predicted_seconds(10_000, 4) == pytest.approx(6.0)
+    only_a2 = dataclasses.replace(ck, card={"cost_curve": cost_curve(a2)})
+    assert only_a2.predicted_seconds(10_000, 16) == pytest.approx(20.0)
+
+    folder = tmp_path / "ck"
+    shutil.copytree(ck.folder, folder)
+    before = {p.name: p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+    got = update_cost_curves(folder, "cmd", cost_uniform=uni)
+    assert got["cost_curve_uniform"]["uniform_spb"] == 16 and got["cost_command"] == "cmd"
+    assert json.loads((folder / CARD).read_text()) == got
+    assert "uniform depth-1 blocks of 16 samples" in (folder / "MODEL_CARD.md").read_text()
+    after = {p.name: p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+    assert {k for k in before if before[k] != after[k]} == {CARD, "MODEL_CARD.md"}
+    assert load_checkpoint(folder).predicted_seconds(10_000, 16) == pytest.approx(6.0)
+    with pytest.raises(InputError, match="a2.json"):
+        update_cost_curves(folder, "cmd", cost_uniform=a2)
+    with pytest.raises(InputError, match="uniform.json"):
+        update_cost_curves(folder, "cmd", cost=uni)
+    assert json.loads((folder / CARD).read_text()) == got

@@ -79,6 +79,27 @@ def test_the_headroom_probe_runs_once_a_scene(ctx, monkeypatch):
     assert "ours:field" not in ec.shared
 
 
+def test_the_headroom_must_pay_for_the_field(ctx, monkeypatch):
+    """A perfect guide that would keep 0.8 of the variance at cost 1 gains 20 %: enough where
+    the field is free, not where it is predicted to take 20 % of the budget (0.8 / 0.8 = 1 >
+    0.9). Then Algorithm 2 is not run, and the reason says how much of the budget was left."""
+    import pipeline.eval.learned as learned
+    from pipeline.eval.learned import Ours
+
+    monkeypatch.setattr(learned, "headroom", lambda ec, seed: {
+        "best_ratio": 0.8, "cost_floor": 1.0, "prior": [], "seconds": 0.0})
+    monkeypatch.setattr(learned, "learned_run", lambda *a, **k: (_ for _ in ()).throw(
+        AssertionError("Algorithm 2 ran")))
+    monkeypatch.setattr(Ours, "_predicted_s", lambda self, ec: 0.2)
+    ec = ctx(ours_max_fraction=1.0)
+    run = Ours().run(ec, 1.0, seed=1)
+    assert run.extra["gate"] == "path" and run.extra["learned_field"] == "not built"
+    assert "80% of the budget" in run.extra["gate_reason"]
+    monkeypatch.setattr(Ours, "_predicted_s", lambda self, ec: 0.0)
+    with pytest.raises(AssertionError, match="Algorithm 2 ran"):
+        Ours().run(ec, 1.0, seed=2)  # free: the same headroom is worth the field
+
+
 def test_r_only_uses_uniform_blocks(ctx):
     from pipeline.eval.learned import learned_run
 

@@ -193,6 +193,31 @@ def test_the_gate_sends_a_guide_that_cannot_help_to_path(mi, guided):
     _, why, _ = gate(ec, worse, build, given=True)
     assert why["predicted_variance_ratio"] > 1.0
     assert why["gate"] == "path" and why["gate_reason"] == "no gain predicted" and not built
+    # A gain of a few per cent is not worth a build, a compile and guided rounds: path, unbuilt.
+    slight = replace(guide, var_guided=0.999 * guide.var_bsdf)
+    _, why, _ = gate(ec, slight, build, given=True, budget_s=10.0)
+    assert 0.95 <= why["predicted_variance_ratio"] < 1.0, why["predicted_variance_ratio"]
+    assert why["gate"] == "path" and why["gate_reason"].startswith("no gain worth a probe")
+    assert not built
+
+
+def test_a_probe_is_worth_its_time_only_where_the_gain_can_repay_it(mi):
+    """worth_probing: at the least cost assumed (1, unmeasured) a predicted 0.9 is probed and a
+    0.97 is not; once a probe on the scene took 3 s, the same 0.9 is not probed on a 4 s budget
+    (the probe would leave a quarter of it) but is on a 100 s one; a measured cost floor of 1.1
+    turns 0.9 down (0.99 > 0.95)."""
+    from pipeline.eval.context import EvalContext
+    from pipeline.eval.methods import MIN_PROBE_GAIN, worth_probing
+
+    ec = EvalContext(mi, cornell(mi, "diffuse", 8), DEPTH, 3, (8, 8))
+    assert worth_probing(ec, 0.9, 4.0)[0] and not worth_probing(ec, 0.97, 4.0)[0]
+    ec.shared["gate:probe_s"] = 3.0
+    ok, why = worth_probing(ec, 0.9, 4.0)
+    assert not ok and why["probe_share"] == 0.75
+    assert worth_probing(ec, 0.9, 100.0)[0]
+    ec.shared["headroom"] = {"cost_floor": 1.1}
+    ok, why = worth_probing(ec, 0.9, 100.0)
+    assert not ok and why["probe_predicted_keep"] > 1 - MIN_PROBE_GAIN
 
 
 def test_choose_alpha_on_synthetic_integrands():

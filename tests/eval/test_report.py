@@ -156,3 +156,30 @@ def test_budget_heads_name_path_tracer_samples_where_the_report_has_them():
     assert budget_heads({"budgets": [5.0, 20.0]}, [5.0, 20.0]) == ["5 s", "20 s"]
     rep = {"budget_spp": {"spp": [350, 1400], "seconds": [22.05, 88.2]}}
     assert budget_heads(rep, [22.05, 88.2]) == ["350 spp (22.1 s)", "1400 spp (88.2 s)"]
+
+
+def test_report_md_says_what_each_gated_method_rendered():
+    """report.md's gate table: per method and budget, how many repeats guided and how many went
+    to path, each reason once, whether the learned field was built, and the largest share of
+    the budget that a path run spent before its rounds; methods without a gate get no row."""
+    from pipeline.eval.report.markdown import markdown
+
+    def run(repeat, gate, pre, reason, field=None):
+        return {"repeat": repeat, "rmse": 1.0, "rmse_trimmed": 1.0, "spp": 10, "time_s": 10.0,
+                "preprocess_s": pre, "gate": gate, "gate_reason": reason,
+                **({"learned_field": field} if field else {})}
+
+    reps = [run(0, "path", 0.4, "no headroom", "not built"),
+            run(1, "guided", 2.0, "gain beats cost", "Algorithm 2"),
+            run(2, "path", 0.2, "no headroom", "not built")]
+    entry = {"budget_s": 10.0, "time_s": 10.0, "spp": 10, "rmse": 1.0, **reps[1],
+             "repeats": reps}
+    pt = {"budget_s": 10.0, "time_s": 10.0, "spp": 12, "rmse": 1.0}
+    report = {"scene": "toy", "reference": {"spp": 64, "rmse_estimate": 0.01},
+              "budgets": [10.0], "methods": {"pt": [pt], "ours": [entry]}}
+    md = markdown(report, ["pt", "ours"], set(), set(), {})
+    table = md.split("## What rendered (the gates)")[1].split("\n\n")[1].splitlines()
+    assert len(table) == 3 and not any(line.startswith("| pt ") for line in table)
+    assert table[2] == ("| ours | guided 1/3, path 2/3: no headroom; gain beats cost; field "
+                        "built 1/3 (Algorithm 2); path runs spent up to 4.0 % of the budget "
+                        "before rendering |")

@@ -3,7 +3,8 @@
 An equal-time rMSE table per application (the renders: the ratio to ``BASELINE``; the preview
 and the irradiance image: to their own Monte Carlo baselines), with repeats the comparison over them
 (mean, median, ratio of means with its paired bootstrap interval) and every run's ratio, the spp
-and measured times, the unbiasedness results, and links to the images and figures.
+and measured times, what each gated method rendered with, the unbiasedness results, and links
+to the images and figures.
 """
 
 from __future__ import annotations
@@ -95,6 +96,45 @@ def _comparison_table(cells: Mapping[str, Mapping[float, Mapping[str, Any]]],
     return lines
 
 
+def _gate_cell(entry: Mapping[str, Any]) -> str:
+    """What a method rendered with over its repeats at one budget: guided or path, how many
+    times, why, whether its learned field was built, and for the runs that rendered with path
+    the largest share of the budget spent before their first round (the gate's probes)."""
+    runs = entry.get("repeats") or [entry]
+    gates = [r.get("gate", entry.get("gate")) for r in runs]
+    n = len(runs)
+    parts = [f"{g} {gates.count(g)}/{n}" for g in ("guided", "path") if gates.count(g)]
+    reasons = list(dict.fromkeys(str(r["gate_reason"]) for r in runs if r.get("gate_reason")))
+    if not reasons and entry.get("gate_reason"):
+        reasons = [f"{entry['gate_reason']} (median run)"]
+    text = ", ".join(parts) + (f": {'; '.join(reasons)}" if reasons else "")
+    fields = [r.get("learned_field") for r in runs if r.get("learned_field")]
+    built = [f for f in fields if f != "not built"]
+    if fields:
+        text += f"; field built {len(built)}/{n}" + (f" ({built[0]})" if built else "")
+    budget = number(entry["budget_s"])
+    shares = [number(r["preprocess_s"]) / budget for r, g in zip(runs, gates, strict=True)
+              if g == "path" and r.get("preprocess_s") is not None and budget > 0]
+    if shares:
+        text += f"; path runs spent up to {100 * max(shares):.1f} % of the budget before rendering"
+    return text
+
+
+def _gates_table(cells: Mapping[str, Mapping[float, Mapping[str, Any]]], budgets: list[float],
+                 head: str, rule: str) -> list[str]:
+    """Per gated method and budget, what it rendered with (``_gate_cell``); [] without gates."""
+    gated = {name: row for name, row in cells.items()
+             if any("gate" in e or any("gate" in r for r in e.get("repeats") or [])
+                    for e in row.values())}
+    if not gated:
+        return []
+    lines = ["", "## What rendered (the gates)", "", head, rule]
+    for name, row in gated.items():
+        lines.append(f"| {name} | " + " | ".join(_gate_cell(row[b]) if b in row else "-"
+                                                 for b in budgets) + " |")
+    return lines
+
+
 def _tables(cells: Mapping[str, Mapping[float, Mapping[str, Any]]], budgets: list[float],
             head: str, rule: str, baseline: str) -> list[str]:
     """The equal-time rMSE table of ``cells`` with ratios to ``baseline``, the comparison over
@@ -122,6 +162,7 @@ def _tables(cells: Mapping[str, Mapping[float, Mapping[str, Any]]], budgets: lis
         out = [f"{row[b]['spp']} ({number(row[b]['time_s']):.3g} s)" if b in row else "-"
                for b in budgets]
         lines.append(f"| {name} | " + " | ".join(out) + " |")
+    lines += _gates_table(cells, budgets, head, rule)
     return lines + [""]
 
 
