@@ -1,8 +1,8 @@
 """The reference image: Mitsuba's ``path`` at high spp, in rounds, cached (DESIGN.md section 8);
 the irradiance reference the same way with the irradiance estimator.
 
-The cache key is the scene file's bytes (and the files it names, by size and modification time),
-the resolution, spp, max depth, variant and seed; the cached ``.npz`` holds the rounds, so the
+The cache key is the scene file's bytes (and the files it names, by name and content), the
+resolution, spp, max depth, variant and seed; the cached ``.npz`` holds the rounds, so the
 reference's own error (``rmse_estimate``) and the unbiasedness tests come with it. A cache entry
 is written atomically and only once it is complete: an interrupted reference render is redone.
 """
@@ -25,11 +25,17 @@ from pipeline.storage.atomic import atomic_write_bytes
 
 def reference_key(scene_xml: Path, files: list[Path], resolution: tuple[int, int], spp: int,
                   max_depth: int, variant: str, seed: int) -> str:
+    """The cache key of a reference (module docstring)."""
     h = hashlib.sha256()
     h.update(Path(scene_xml).read_bytes())
-    for f in sorted(files):
-        st = f.stat()
-        h.update(f"{f.name}:{st.st_size}:{st.st_mtime_ns}".encode())
+    for f in sorted(files, key=lambda p: p.name):
+        # By content, not modification time: the importer copies a scene's files into each
+        # run's folder, and the same scene evaluated into another folder is the same reference.
+        content = hashlib.sha256()
+        with open(f, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                content.update(chunk)
+        h.update(f"{f.name}:{content.hexdigest()}".encode())
     h.update(json.dumps([list(resolution), spp, max_depth, variant, seed]).encode())
     return h.hexdigest()[:24]
 

@@ -31,6 +31,7 @@ from pipeline.eval.applications import MethodUnavailable
 from pipeline.eval.context import EvalContext
 from pipeline.eval.methods import Oracle
 from pipeline.eval.registry import make_method
+from pipeline.eval.scene_costs import load_costs, save_costs
 from pipeline.manifest.method_names import (
     APPLICATION_BASELINES,
     LEARNED_KINDS,
@@ -140,6 +141,10 @@ def scene_and_reference(spec: str, out: Path, o: EvalConfig, run: SceneRun, cach
     key = reference_key(key_src[0], key_src[1], (w, h), o.reference_spp, depth,
                         variant, run.seed) + ("-" + spec if xml is None else "")
     ref, ref_result = cached_reference(mi, scene, o, run, cache, key, "reference")
+    # The scene, film, depth, variant and NEE: what the gates' measured costs belong to.
+    ref_result.extra["scene_key"] = (reference_key(key_src[0], key_src[1], (w, h), 0, depth,
+                                                   variant, 0)
+                                     + ("-" + spec if xml is None else "") + f"-nee-{o.nee}")
     return mi, scene, ref, ref_result
 
 
@@ -203,6 +208,8 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
 
     pixel = _choose_pixel(mi, scene, seed)
     ec = EvalContext(mi, scene, depth, seed, pixel, o)
+    scene_key = ref_result.extra.pop("scene_key")
+    ec.shared.update(load_costs(cache, scene_key))  # an earlier evaluation's gate measurements
     if checkpoint is not None:
         ec.shared["checkpoint"] = checkpoint
     ec.pt_variance, ec.ref_luminance = metrics.luminance_variance(
@@ -296,6 +303,7 @@ def evaluate_scene(spec: str, out: Path, o: EvalConfig, run: SceneRun, cache: Pa
                              [x.rmse_trimmed for x in base]))
                 if base and m.name != base_name else comparison.summarize(errs))
             results.append(res)
+    save_costs(cache, scene_key, ec.shared)
     variants: dict[str, dict[str, Any]] = {}
     for name, rounds in test_rounds.items():
         if len(rounds) >= 2:

@@ -42,6 +42,9 @@ def test_eval_scene_writes_the_report_and_reuses_the_reference(repo_root, tmp_pa
         assert (out / f).is_file(), f
     md = (out / "report.md").read_text()
     assert "| oracle-d2 |" in md and "Unbiasedness" in md
+    # What the gates measured stays beside the reference for the next evaluation of the scene.
+    (costs,) = cache.glob("*.gate.json")
+    assert all(k.startswith("gate:") for k in json.loads(costs.read_text()))
     # The reference comes from the cache the second time; repeated runs keep the median.
     r = _cli(repo_root, *args[:-3], "--methods", "pt,sdtree", "--repeats", "3", "--no-progress")
     assert r.returncode == 0, r.stderr
