@@ -283,6 +283,13 @@ def _g(x: float | None) -> str:
     return "-" if x is None else f"{x:.3g}"
 
 
+def _curve_table(curve: dict[str, Any]) -> list[str]:
+    """The markdown table of a card's cost curve, with a blank line before and after."""
+    return ["", "| film pixels | s / MP | rays / px |", "|---|---|---|",
+            *(f"| {p['pixels']} | {p['s_per_mp']:.0f} | {p['rays_per_px']:.0f} |"
+              for p in curve["points"]), ""]
+
+
 def card_markdown(card: dict[str, Any]) -> str:
     """The model card as Markdown."""
     t, s, st = card["trained_on"], card["size"], card["steps"]
@@ -339,19 +346,12 @@ def card_markdown(card: dict[str, Any]) -> str:
     if curve:
         lines += [f"The learned field's cost measured by `bench learned-cost` on "
                   f"`{curve.get('scene')}` ({curve.get('threads')} threads), what the "
-                  "evaluation predicts it from:", "", "| film pixels | s / MP | rays / px |",
-                  "|---|---|---|"]
-        lines += [f"| {p['pixels']} | {p['s_per_mp']:.0f} | {p['rays_per_px']:.0f} |"
-                  for p in curve["points"]]
-        lines.append("")
+                  "evaluation predicts it from:", *_curve_table(curve)]
     uniform = card.get("cost_curve_uniform")
     if uniform:
         lines += [f"`ours-r-only`'s field (uniform depth-1 blocks of {uniform['uniform_spb']} "
                   f"samples, no Q-network) measured the same way on `{uniform.get('scene')}`:",
-                  "", "| film pixels | s / MP | rays / px |", "|---|---|---|"]
-        lines += [f"| {p['pixels']} | {p['s_per_mp']:.0f} | {p['rays_per_px']:.0f} |"
-                  for p in uniform["points"]]
-        lines.append("")
+                  *_curve_table(uniform)]
     if card.get("cost_command"):
         lines += [f"Cost curves last set by `{card['cost_command']}`.", ""]
     return "\n".join(lines)

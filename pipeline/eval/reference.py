@@ -23,9 +23,8 @@ from pipeline.seeds import uint32_seed
 from pipeline.storage.atomic import atomic_write_bytes
 
 
-def reference_key(scene_xml: Path, files: list[Path], resolution: tuple[int, int], spp: int,
-                  max_depth: int, variant: str, seed: int) -> str:
-    """The cache key of a reference (module docstring)."""
+def scene_digest(scene_xml: Path, files: list[Path]) -> str:
+    """The sha256 of a scene file's bytes and of the files it names (by name and content)."""
     h = hashlib.sha256()
     h.update(Path(scene_xml).read_bytes())
     for f in sorted(files, key=lambda p: p.name):
@@ -36,6 +35,13 @@ def reference_key(scene_xml: Path, files: list[Path], resolution: tuple[int, int
             for chunk in iter(lambda: fh.read(1 << 20), b""):
                 content.update(chunk)
         h.update(f"{f.name}:{content.hexdigest()}".encode())
+    return h.hexdigest()
+
+
+def reference_key(digest: str, resolution: tuple[int, int], spp: int, max_depth: int,
+                  variant: str, seed: int) -> str:
+    """The cache key of a reference of the scene of ``digest`` (``scene_digest``)."""
+    h = hashlib.sha256(digest.encode())
     h.update(json.dumps([list(resolution), spp, max_depth, variant, seed]).encode())
     return h.hexdigest()[:24]
 

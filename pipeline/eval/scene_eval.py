@@ -115,7 +115,7 @@ def scene_and_reference(spec: str, out: Path, o: EvalConfig, run: SceneRun, cach
     """Import ``spec`` into ``out/scene`` and load it; render or load its cached reference.
 
     Returns (mi, scene, reference ``metrics.Rounds``, ``report.ReferenceResult``)."""
-    from pipeline.eval.reference import reference_key
+    from pipeline.eval.reference import reference_key, scene_digest
     from pipeline.render.scenes import load_scene
     from pipeline.render.variant import init_mitsuba
 
@@ -138,13 +138,13 @@ def scene_and_reference(spec: str, out: Path, o: EvalConfig, run: SceneRun, cach
                              "(point, spot, directional sun) that only NEE can reach; without "
                              "NEE their light is missing from every method")
     w, h = (int(x) for x in scene.sensors()[0].film().size())
-    key = reference_key(key_src[0], key_src[1], (w, h), o.reference_spp, depth,
-                        variant, run.seed) + ("-" + spec if xml is None else "")
+    digest = scene_digest(*key_src)  # hashes the scene's files once, for both keys
+    builtin = "-" + spec if xml is None else ""
+    key = reference_key(digest, (w, h), o.reference_spp, depth, variant, run.seed) + builtin
     ref, ref_result = cached_reference(mi, scene, o, run, cache, key, "reference")
     # The scene, film, depth, variant and NEE: what the gates' measured costs belong to.
-    ref_result.extra["scene_key"] = (reference_key(key_src[0], key_src[1], (w, h), 0, depth,
-                                                   variant, 0)
-                                     + ("-" + spec if xml is None else "") + f"-nee-{o.nee}")
+    ref_result.extra["scene_key"] = (reference_key(digest, (w, h), 0, depth, variant, 0)
+                                     + builtin + f"-nee-{o.nee}")
     return mi, scene, ref, ref_result
 
 

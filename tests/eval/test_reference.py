@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import shutil
 
-from pipeline.eval.reference import reference_key
+from pipeline.eval.reference import reference_key, scene_digest
 
 
 def test_the_key_follows_content_not_folder_or_modification_time(tmp_path):
@@ -21,11 +21,14 @@ def test_the_key_follows_content_not_folder_or_modification_time(tmp_path):
     shutil.copytree(a, b)
     os.utime(b / "m.ply", ns=(1, 1))
     args = ((64, 48), 1024, 8, "llvm_ad_rgb", 11)
-    key = reference_key(a / "scene.xml", [a / "m.ply"], *args)
-    assert reference_key(b / "scene.xml", [b / "m.ply"], *args) == key
+    def key_of(folder, *rest):
+        return reference_key(scene_digest(folder / "scene.xml", [folder / "m.ply"]), *rest)
+
+    key = key_of(a, *args)
+    assert key_of(b, *args) == key
     data = bytearray((b / "m.ply").read_bytes())
     data[100] ^= 1
     (b / "m.ply").write_bytes(bytes(data))
-    assert reference_key(b / "scene.xml", [b / "m.ply"], *args) != key
-    assert reference_key(a / "scene.xml", [a / "m.ply"], (64, 49), *args[1:]) != key
-    assert reference_key(a / "scene.xml", [a / "m.ply"], *args[:-1], 12) != key
+    assert key_of(b, *args) != key
+    assert key_of(a, (64, 49), *args[1:]) != key
+    assert key_of(a, *args[:-1], 12) != key
